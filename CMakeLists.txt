@@ -1,0 +1,34 @@
+# Builds tracer/_core, the C++ core of the Whitted tracer, as a nanobind extension.
+# scikit-build-core drives this file; `pip install .` (or the Makefile) is the way in.
+cmake_minimum_required(VERSION 3.18...3.31)
+project(tracer_core LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+# -march=native is worth ~20 % here; turn it off when building a wheel for other machines.
+option(TRACER_NATIVE "Tune the core for the building machine's CPU" ON)
+
+find_package(Python 3.11 COMPONENTS Interpreter Development.Module REQUIRED)
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
+  OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE nanobind_ROOT)
+find_package(nanobind CONFIG REQUIRED)
+find_package(Threads REQUIRED)
+
+# Only bindings.cpp sees Python; the renderer itself is plain C++.
+nanobind_add_module(_core NB_STATIC
+  tracer/src/bindings.cpp
+  tracer/src/render.cpp
+  tracer/src/bvh.cpp)
+target_link_libraries(_core PRIVATE Threads::Threads)
+# No -ffast-math: the core relies on IEEE NaN/Inf semantics to keep them out of the image.
+target_compile_options(_core PRIVATE -O3 -Wall -Wextra)
+if(TRACER_NATIVE)
+  target_compile_options(_core PRIVATE -march=native)
+endif()
+
+install(TARGETS _core LIBRARY DESTINATION tracer)

@@ -1,0 +1,40 @@
+# The README's commands. Each target creates .venv and installs the project (in place) when missing.
+PYTHON ?= python3.11
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+SOURCES := pyproject.toml CMakeLists.txt $(wildcard tracer/src/*.cpp tracer/src/*.h)
+
+# Mitsuba's llvm variant needs LLVM >= 16; reference/variant.py also searches for it on its own.
+export DRJIT_LIBLLVM_PATH ?= $(firstword $(wildcard /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 /usr/lib/x86_64-linux-gnu/libLLVM-1[6-9].so /usr/lib/llvm-1[6-9]/lib/libLLVM.so))
+
+.PHONY: report test test-fast bench references clean
+
+$(STAMP): $(SOURCES)
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+## Main job: render every canonical scene, check it against its reference, write out/report/index.html
+report: $(STAMP)
+	$(PY) -m reports
+
+## Unit tests and the gate over every canonical scene (what CI runs)
+test: $(STAMP)
+	$(PY) -m pytest
+
+## The same without the slow exhaustive checks
+test-fast: $(STAMP)
+	$(PY) -m pytest -m 'not slow'
+
+## Speed against accuracy, tracer and Mitsuba side by side (writes out/bench/)
+bench: $(STAMP)
+	$(PY) -m reports.bench
+
+## Regenerate missing or stale stored references
+references: $(STAMP)
+	$(PY) -m reference update
+
+clean:
+	rm -rf build out .pytest_cache tracer/_core*.so

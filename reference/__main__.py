@@ -1,0 +1,85 @@
+"""``python -m reference update [SCENES...] [--force]`` and ``python -m reference status [SCENES...]``.
+
+With no scenes: every canonical scene (exact and converged references) and every stress scene (exact).
+``update`` regenerates missing or stale references only; a fresh one is kept unless ``--force``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _targets(paths):
+    import scenes
+    if paths:
+        return [Path(p) for p in paths]
+    return scenes.canonical() + scenes.stress()
+
+
+def kinds_for(path: Path):
+    import scenes
+    return ("exact", "converged") if Path(path).resolve().parent == scenes.CANONICAL_DIR else ("exact",)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m reference", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    u = sub.add_parser("update", help="render missing or stale references")
+    u.add_argument("scenes", nargs="*")
+    u.add_argument("--force", action="store_true", help="also re-render fresh references")
+    u.add_argument("--kind", choices=("exact", "converged"), action="append",
+                   help="only this kind (repeatable; default: both for canonical scenes, exact for stress)")
+    s = sub.add_parser("status", help="list each reference as fresh, stale or missing")
+    s.add_argument("scenes", nargs="*")
+    args = ap.parse_args(argv)
+
+    import scenes
+    from tqdm import tqdm
+
+    from . import store
+    from .variant import choose
+
+    loaded = []
+    bad = 0
+    for p in _targets(args.scenes):
+        try:
+            loaded.append((p, scenes.load(p)))
+        except scenes.SceneError as exc:
+            print(exc, file=sys.stderr)
+            bad += 1
+    if bad:
+        return 2
+    if args.cmd == "status":
+        stale = 0
+        for p, sc in loaded:
+            st = store.status(sc, kinds_for(p))
+            stale += st.state != "fresh"
+            print(f"{st.key:32s} {st.state}{': ' + st.why if st.why else ''}")
+        return 1 if stale else 0
+
+    c = choose()
+    print(f"Mitsuba variant {c.variant} ({c.reason})")
+    todo = []
+    for p, sc in loaded:
+        kinds = tuple(args.kind) if args.kind else kinds_for(p)
+        st = store.status(sc, kinds)
+        if st.state == "fresh" and not args.force:
+            print(f"{st.key:32s} fresh, kept (--force re-renders it)")
+            continue
+        if st.state != "fresh":
+            print(f"{st.key:32s} {st.state}: {st.why}")
+        todo.append((sc, kinds))
+    try:
+        for sc, kinds in tqdm(todo, desc="references", unit="scene", disable=None):
+            meta = store.update(sc, kinds)
+            took = meta["update_seconds"]
+            tqdm.write(f"{store.scene_key(sc.path):32s} written in {took:.1f} s")
+    except KeyboardInterrupt:
+        print("interrupted: references not yet rewritten keep their old files", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

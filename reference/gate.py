@@ -1,0 +1,290 @@
+"""The one evaluation the tests and the report share: a candidate image against a stored reference.
+
+``evaluate(...) -> Verdict``. Two modes:
+- ``exact``: the candidate traced the scene's own deterministic sub-pixel centres (the built-in tracer,
+  or any tracer using the same points), compared with the exact reference pixel by pixel at
+  floating-point tolerance; edge-grazing pixels are counted, bounded and shown.
+- ``statistical``: any candidate (jittered, any spp) against the converged reference: per-pixel Welch
+  t-test (z-test when the candidate has no variance), Sidak-corrected, 99.75 % of pixels must pass, per
+  image and per region, plus a per-region bias test on the mean.
+
+Every check is computed per effect region (``reference.regions``, from the reference's AOVs), so a
+failure reads "refraction: relative_mse 0.03 > 0.0002".
+"""
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics as M
+from . import regions as R
+from . import stats as S
+from .store import Reference
+
+GATE_FILE = Path(__file__).resolve().parent / "gate.toml"
+REPORTED = ("mae", "rmse", "relative_mse", "psnr", "ssim", "flip", "max_error", "p99_error", "fraction_over")
+DIFF_SCALE = 16  # difference maps show |test - reference| x 16, as Blender's render report does
+
+
+@dataclass
+class Candidate:
+    """An image under test and what is known about it."""
+
+    image: np.ndarray
+    spp: int = 1
+    pattern: str = "centers"
+    variance: np.ndarray | None = None  # variance of each pixel's mean; None when the tracer gives none
+    aovs: dict | None = None  # tracer's own masks (occluded, reflection, refraction) if it has them
+    seconds: float | None = None
+    rays_per_second: float | None = None
+    label: str = "tracer"
+
+
+@dataclass
+class Check:
+    region: str
+    metric: str
+    value: float
+    threshold: float
+    op: str  # "<=" or ">="
+    passed: bool
+
+    def __str__(self) -> str:
+        rel = ">" if self.op == "<=" else "<"
+        verdict = "ok" if self.passed else "FAIL"
+        return f"{self.region}: {self.metric} {self.value:.4g} {rel if not self.passed else self.op} {self.threshold:.4g} {verdict}"
+
+
+@dataclass
+class Verdict:
+    scene: str
+    mode: str
+    passed: bool
+    checks: list[Check]
+    regions: dict[str, dict]  # name -> {"pixels": n, "metrics": {...}}
+    summary: dict
+    artifacts: dict[str, str] = field(default_factory=dict)
+    candidate: dict = field(default_factory=dict)
+    reference: dict = field(default_factory=dict)
+
+    @property
+    def failures(self) -> list[Check]:
+        return [c for c in self.checks if not c.passed]
+
+    @property
+    def worst(self) -> Check | None:
+        """The failing check furthest from its threshold, else the closest passing one."""
+        def margin(c: Check) -> float:
+            if c.threshold == 0:
+                return c.value
+            return c.value / c.threshold if c.op == "<=" else (c.threshold / max(c.value, 1e-12))
+        pool = self.failures or self.checks
+        return max(pool, key=margin) if pool else None
+
+    def message(self) -> str:
+        lines = [f"{self.scene} ({self.mode}): {'passed' if self.passed else 'FAILED'}"]
+        lines += [f"  {c}" for c in (self.failures or [])]
+        if self.artifacts:
+            lines.append("  artifacts: " + ", ".join(f"{k}={v}" for k, v in sorted(self.artifacts.items())
+                                                     if k in ("candidate_exr", "reference_exr", "diff_png",
+                                                              "fail_png", "diff_exr", "fail_exr")))
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["failures"] = [str(c) for c in self.failures]
+        w = self.worst
+        d["worst"] = asdict(w) if w else None
+        return _jsonable(d)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        x = float(x)
+        return x if np.isfinite(x) else (None if np.isnan(x) else ("inf" if x > 0 else "-inf"))
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def thresholds(scene_name: str, mode: str, path: Path = GATE_FILE) -> dict:
+    """The scene's thresholds for a mode: the defaults with its overrides applied."""
+    data = tomllib.loads(Path(path).read_text())
+    t = dict(data["default"][mode])
+    t.update(data.get("scene", {}).get(scene_name, {}).get(mode, {}))
+    return t
+
+
+def _metrics(ref, img, mask, flip_map) -> dict:
+    out = {}
+    for name in REPORTED:
+        if name == "flip":
+            out[name] = M.flip(ref, img, mask=mask, error_map=flip_map)
+        else:
+            out[name] = M.ALL[name](ref, img, mask=mask)
+    return out
+
+
+def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "exact",
+             limits: dict | None = None, artifacts_dir: Path | None = None) -> Verdict:
+    """Compares ``candidate`` with ``reference`` for ``scene`` and returns the Verdict (plain data)."""
+    if mode not in ("exact", "statistical"):
+        raise ValueError(f"mode must be 'exact' or 'statistical', not {mode!r}")
+    t = limits or thresholds(scene.name, mode)
+    ref_img = reference.exact if mode == "exact" else reference.converged
+    if ref_img is None:
+        raise ValueError(f"{scene.name}: the reference has no {mode} image loaded")
+    img = candidate.image
+    _, _, _ = M.check_inputs(ref_img, img, names=(f"{scene.name} reference", f"{scene.name} {candidate.label} image"))
+    masks = R.regions(reference.aovs, len(scene.lights))
+    flip_map = M.flip_map(ref_img, img)
+    checks: list[Check] = []
+    region_data: dict[str, dict] = {}
+    edges = masks["edges"]
+    summary: dict = {"mode": mode}
+
+    if mode == "exact":
+        tol = t["atol"] + t["rtol"] * np.abs(ref_img)
+        bad = (np.abs(img.astype(np.float64) - ref_img) > tol).any(axis=-1)
+        summary.update(mismatched_pixels=int(bad.sum()), mismatched_fraction=float(bad.mean()),
+                       mismatched_on_edges=int((bad & edges).sum()))
+        checks.append(Check("image", "mismatch_fraction", float(bad.mean()), t["max_mismatch_fraction"], "<=",
+                            bool(bad.mean() <= t["max_mismatch_fraction"])))
+        fail_map = bad
+    else:
+        n_ref = reference.converged_spp
+        ref_var = reference.converged_variance
+        # The reference knows each pixel's per-sample variance far better than a few candidate samples
+        # do: 16 samples can all miss a small bright sliver and report ~0 variance. Its variance at the
+        # candidate's spp is a floor for the candidate's own estimate (more conservative, never less).
+        floor_var = reference.sample_variance / max(1, candidate.spp)
+        if candidate.variance is not None:
+            cand_var = np.maximum(candidate.variance, floor_var)
+            pt = S.pixel_test(img, cand_var, candidate.spp, ref_img, ref_var, reference.meta["images"]
+                              ["converged"]["passes"], alpha=t["alpha"])
+        else:  # z-test: assume the candidate's noise is the reference's per-sample noise at its spp
+            cand_var = floor_var
+            pt = S.pixel_test(img, None, candidate.spp, ref_img, floor_var + ref_var, n_ref, alpha=t["alpha"])
+        summary.update(test=pt.test, alpha_pixel=pt.alpha_pixel, pass_fraction=pt.pass_fraction(),
+                       failed_pixels=int((~pt.passed).sum()))
+        checks.append(Check("image", "pass_fraction", pt.pass_fraction(), t["min_pass_fraction"], ">=",
+                            bool(pt.pass_fraction() >= t["min_pass_fraction"])))
+        fail_map = ~pt.passed
+        gated = [n for n in masks if n not in ("image", "edges") and masks[n].any()]
+        bias_alpha = S.sidak(t["bias_alpha"], len(gated) + 1)
+
+    for name in R.ORDER + tuple(k for k in masks if k not in R.ORDER):
+        if name not in masks:
+            continue
+        m = masks[name]
+        n = int(m.sum())
+        entry = {"pixels": n, "metrics": _metrics(ref_img, img, m, flip_map) if n else {}}
+        region_data[name] = entry
+        if n == 0 or name == "edges":
+            continue
+
+        def lim(key, region=name):  # a scene may override one region's threshold (gate.toml explains each)
+            return t.get("regions", {}).get(region, {}).get(key, t[key])
+
+        if mode == "exact":
+            inner = m & ~edges if name != "image" else m
+            if not inner.any():
+                continue
+            frac = float(fail_map[inner].mean())
+            rel = M.relative_mse(ref_img, img, mask=inner)
+            entry["metrics"]["mismatch_fraction"] = frac
+            entry["metrics"]["relative_mse_inner"] = rel
+            if name != "image":
+                checks.append(Check(name, "mismatch_fraction", frac, lim("region_mismatch_fraction"), "<=",
+                                    frac <= lim("region_mismatch_fraction")))
+            checks.append(Check(name, "relative_mse", rel, lim("region_relative_mse"), "<=",
+                                rel <= lim("region_relative_mse")))
+        else:
+            pf = pt.pass_fraction(m)
+            entry["metrics"]["pass_fraction"] = pf
+            b = S.region_bias(img, cand_var, ref_img, ref_var, m)
+            entry["metrics"].update(bias=b.mean_difference, bias_z=b.z, bias_p=b.p)
+            if name != "image" and n >= t["min_region_pixels"]:
+                checks.append(Check(name, "pass_fraction", pf, lim("min_pass_fraction"), ">=",
+                                    pf >= lim("min_pass_fraction")))
+            checks.append(Check(name, "bias_p", b.p, bias_alpha, ">=", b.p >= bias_alpha))
+
+    # Shadow agreement when the candidate brings its own masks.
+    if candidate.aovs is not None and "occluded" in candidate.aovs:
+        for name, key in (("shadow", "occluded"), ("reflection", "reflection"), ("refraction", "refraction")):
+            if name in masks and key in candidate.aovs:
+                region_data[name]["metrics"]["iou"] = R.iou(masks[name], np.asarray(candidate.aovs[key]) > 0)
+
+    passed = all(c.passed for c in checks)
+    verdict = Verdict(scene=scene.name, mode=mode, passed=passed, checks=checks, regions=region_data,
+                      summary=summary,
+                      candidate={"label": candidate.label, "spp": candidate.spp, "pattern": candidate.pattern,
+                                 "seconds": candidate.seconds, "rays_per_second": candidate.rays_per_second,
+                                 "has_variance": candidate.variance is not None},
+                      reference={"key": reference.key, **{k: reference.meta.get(k) for k in
+                                 ("mitsuba", "drjit", "variant", "created", "scene_digest")},
+                                 "spp": reference.meta["images"]["exact" if mode == "exact" else "converged"]["spp"]})
+    if artifacts_dir is not None:
+        verdict.artifacts = write_artifacts(Path(artifacts_dir), img, ref_img, fail_map, flip_map, masks)
+    return verdict
+
+
+def _heat(x: np.ndarray) -> np.ndarray:
+    """A small perceptual-ish colour ramp (black, purple, orange, yellow) for maps in [0, 1]."""
+    stops = np.array([[0, 0, 0], [80, 18, 123], [230, 81, 50], [252, 253, 191]], dtype=np.float64)
+    x = np.clip(x, 0, 1) * (len(stops) - 1)
+    i = np.minimum(x.astype(int), len(stops) - 2)
+    f = (x - i)[..., None]
+    return (stops[i] * (1 - f) + stops[i + 1] * f).astype(np.uint8)
+
+
+REGION_COLOURS = {"reflection": (60, 120, 255), "refraction": (0, 210, 210), "shadow": (220, 0, 220),
+                  "lit_diffuse": (90, 200, 90), "edges": (255, 220, 0), "background": (40, 40, 40)}
+
+
+def write_artifacts(folder: Path, img, ref, fail_map, flip_map, masks) -> dict[str, str]:
+    """Candidate, reference, difference (x16), FLIP, failing pixels and region masks, as EXR and PNG."""
+    from scenes.images import srgb_encode, write_exr, write_png
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = {}
+
+    def put(key, name, fn, *a):
+        p = folder / name
+        fn(p, *a)
+        out[key] = str(p)
+
+    diff = np.abs(img.astype(np.float64) - ref).astype(np.float32)
+    put("candidate_exr", "candidate.exr", write_exr, img)
+    put("reference_exr", "reference.exr", write_exr, ref)
+    put("diff_exr", "diff.exr", write_exr, diff)
+    put("fail_exr", "fail.exr", write_exr, np.repeat(fail_map[..., None].astype(np.float32), 3, -1))
+    put("candidate_png", "candidate.png", write_png, srgb_encode(img))
+    put("reference_png", "reference.png", write_png, srgb_encode(ref))
+    put("diff_png", "diff.png", write_png, srgb_encode(diff * DIFF_SCALE))
+    grey = (srgb_encode(ref).mean(-1, keepdims=True) * 0.35).astype(np.uint8).repeat(3, -1)
+    grey[fail_map] = (255, 30, 30)
+    put("fail_png", "fail.png", write_png, grey)
+    put("flip_png", "flip.png", write_png, _heat(flip_map))
+    comp = np.full(ref.shape[:2] + (3,), 0, np.uint8)
+    for name, colour in REGION_COLOURS.items():
+        if name in masks:
+            comp[masks[name]] = colour
+    put("regions_png", "regions.png", write_png, comp)
+    for name, m in masks.items():
+        put(f"mask_{name}_png", f"mask_{name}.png", write_png, (m * 255).astype(np.uint8))
+    return out
+
+
+def save(verdict: Verdict, path: Path) -> None:
+    Path(path).write_text(json.dumps(verdict.to_dict(), indent=2))

@@ -1,0 +1,227 @@
+"""A Whitted-like Mitsuba integrator written for this project.
+
+Per camera sample: at a diffuse hit, ambient times albedo plus every emitter through one shadow ray each;
+at a mirror, the reflected ray; at glass, both the reflected and the refracted ray, weighted by Mitsuba's
+own Fresnel (deterministic splitting through ``BSDFContext.component``); black when a specular hit is at
+the depth limit; the background on a miss.
+
+Two implementations, which the tests compare against each other:
+- vectorised variants (llvm, cuda): one symbolic ``dr.while_loop`` walks the ray tree depth-first with a
+  per-lane stack kept as plain loop variables updated by ``dr.select`` (``dr.alloc_local`` with masked
+  writes gave wrong pixels in drjit 1.5.0);
+- ``scalar_rgb``: a plain recursive ``trace(ray, depth)``.
+
+AOVs, per sample (the film averages them per pixel): ``refl`` and ``refr`` (a reflected or refracted ray
+was spawned with non-zero weight anywhere in the tree), ``diffuse`` (the camera ray's first hit is
+diffuse), ``shape`` and ``shape2`` (first-hit shape index + 1, 0 for a miss, and its square: a pixel whose
+samples hit different shapes has a non-zero variance), ``occ_K`` per light (at that first diffuse hit the
+light faces the surface but its shadow ray is blocked).
+"""
+from __future__ import annotations
+
+from .variant import mitsuba
+
+VERSION = 1  # bump when the integrator's output changes: stored references record it
+
+_classes: dict[str, type] = {}
+
+
+def _define(mi, dr):
+    def _not(x):  # ~ on a Python bool is an int; scalar variants get plain bools
+        return ~x if dr.is_jit_v(mi.Float) else not x
+
+    def split_flags(bsdf_flags):
+        glass = mi.has_flag(bsdf_flags, mi.BSDFFlags.DeltaTransmission)
+        delta = mi.has_flag(bsdf_flags, mi.BSDFFlags.Delta)
+        return glass, delta
+
+    class Whitted(mi.SamplingIntegrator):
+        def __init__(self, props=None):
+            super().__init__(props if props is not None else mi.Properties())
+            self.max_depth = 5
+            self.background = mi.ScalarColor3f(0.0)
+            self.ambient = mi.ScalarColor3f(0.0)
+            self.n_lights = 0
+            self.stack_size = 0
+            self.shapes = []
+
+        def configure(self, *, max_depth, background, ambient, n_lights, has_glass, shapes):
+            self.max_depth = int(max_depth)
+            self.background = mi.ScalarColor3f(*background)
+            self.ambient = mi.ScalarColor3f(*ambient)
+            self.n_lights = n_lights
+            # Depth-first over a binary tree: at most one pending refraction per level.
+            self.stack_size = self.max_depth if has_glass else 0
+            self.shapes = list(shapes)
+            return self
+
+        def aov_names(self):
+            return ["refl", "refr", "diffuse", "shape", "shape2"] + [f"occ_{k}" for k in range(self.n_lights)]
+
+        def to_string(self):
+            return f"Whitted[max_depth={self.max_depth}]"
+
+        # ---- shared pieces ------------------------------------------------------------------------
+        def _shape_index(self, si, active):
+            idx = mi.Float(0.0)
+            for k, shape in enumerate(self.shapes):
+                idx = dr.select(active & (si.shape == mi.ShapePtr(shape)), k + 1.0, idx)
+            return idx
+
+        def _direct(self, scene, si, bsdf, active):
+            """Ambient plus every emitter through its shadow ray; also each light's occlusion flag."""
+            ctx = mi.BSDFContext()
+            L = dr.select(active, mi.Spectrum(self.ambient) * bsdf.eval_diffuse_reflectance(si, active),
+                          mi.Spectrum(0.0))
+            occluded = []
+            for em in scene.emitters():
+                ds, w = em.sample_direction(si, mi.Point2f(0.5), active)
+                wo = si.to_local(ds.d)
+                facing = active & (wo.z * si.wi.z > 0) & (ds.pdf > 0)
+                blocked = scene.ray_test(si.spawn_ray_to(ds.p), facing)
+                lit = facing & _not(blocked)
+                L += dr.select(lit, w * bsdf.eval(ctx, si, wo, lit), mi.Spectrum(0.0))
+                occluded.append(facing & blocked)
+            return L, occluded
+
+        # ---- vectorised: one loop over the ray tree ----------------------------------------------
+        def _sample_vector(self, scene, ray, active):
+            D, K = self.stack_size, self.n_lights
+            ctx_any, ctx_refl, ctx_refr = mi.BSDFContext(), mi.BSDFContext(), mi.BSDFContext()
+            ctx_refl.component, ctx_refr.component = 0, 1
+            zero = mi.Spectrum(0.0)
+            state = (mi.Point3f(ray.o), mi.Vector3f(ray.d), mi.Spectrum(1.0), mi.UInt32(0), mi.Bool(active),
+                     mi.Spectrum(0.0), mi.UInt32(0),
+                     [mi.Point3f(0.0) for _ in range(D)], [mi.Vector3f(0.0) for _ in range(D)],
+                     [mi.Spectrum(0.0) for _ in range(D)], [mi.UInt32(0) for _ in range(D)],
+                     mi.Bool(False), mi.Bool(False), mi.Bool(False), mi.Float(0.0),
+                     [mi.Bool(False) for _ in range(K)])
+
+            def cond(o, d, thr, depth, alive, L, sp, *rest):
+                return alive | (sp > 0)
+
+            def body(o, d, thr, depth, alive, L, sp, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0):
+                pop = ~alive & (sp > 0)
+                for k in range(D):
+                    sel = pop & (sp == k + 1)
+                    o = dr.select(sel, so[k], o)
+                    d = dr.select(sel, sd[k], d)
+                    thr = dr.select(sel, sw[k], thr)
+                    depth = dr.select(sel, sdepth[k], depth)
+                sp = dr.select(pop, sp - 1, sp)
+                alive = alive | pop
+
+                r = mi.Ray3f(o, d)
+                si = scene.ray_intersect(r, alive)
+                hit = alive & si.is_valid()
+                L += dr.select(alive & ~si.is_valid(), thr * self.background, zero)
+                bsdf = si.bsdf(r)
+                glass, delta = split_flags(bsdf.flags())
+                diffuse = hit & ~delta
+                first = hit & (depth == 0)
+                shape0 = dr.select(first, self._shape_index(si, first), shape0)
+                diffuse0 = diffuse0 | (first & diffuse)
+
+                Ld, occluded = self._direct(scene, si, bsdf, diffuse)
+                L += thr * Ld
+                occ0 = [occ0[k] | (occluded[k] & first) for k in range(K)]
+
+                spec = hit & delta & (depth < self.max_depth)  # at the limit a specular hit is black
+                mirror, is_glass = spec & ~glass, spec & glass
+                bs_m, w_m = bsdf.sample(ctx_any, si, 0.5, mi.Point2f(0.5), mirror)
+                bs_r, w_r = bsdf.sample(ctx_refl, si, 0.5, mi.Point2f(0.5), is_glass)
+                bs_t, w_t = bsdf.sample(ctx_refr, si, 0.5, mi.Point2f(0.5), is_glass)
+                w_m = dr.select(mirror & (bs_m.pdf > 0), w_m, zero)
+                w_r = dr.select(is_glass & (bs_r.pdf > 0), w_r, zero)
+                w_t = dr.select(is_glass & (bs_t.pdf > 0), w_t, zero)
+
+                push = is_glass & (dr.max(w_t) > 0)
+                if D > 0:
+                    rt = si.spawn_ray(si.to_world(bs_t.wo))
+                    for k in range(D):
+                        sel = push & (sp == k)
+                        so[k] = dr.select(sel, rt.o, so[k])
+                        sd[k] = dr.select(sel, rt.d, sd[k])
+                        sw[k] = dr.select(sel, thr * w_t, sw[k])
+                        sdepth[k] = dr.select(sel, depth + 1, sdepth[k])
+                    sp = dr.select(push, sp + 1, sp)
+                refr = refr | push
+
+                w_next = dr.select(mirror, w_m, w_r)
+                cont = spec & (dr.max(w_next) > 0)
+                refl = refl | cont
+                wo_next = dr.select(mirror, bs_m.wo, bs_r.wo)
+                rn = si.spawn_ray(si.to_world(wo_next))
+                o = dr.select(cont, rn.o, o)
+                d = dr.select(cont, rn.d, d)
+                thr = dr.select(cont, thr * w_next, thr)
+                depth = dr.select(cont, depth + 1, depth)
+                alive = cont
+                return (o, d, thr, depth, alive, L, sp, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0)
+
+            out = dr.while_loop(state, cond, body, label="whitted")
+            L, refl, refr, diffuse0, shape0, occ0 = out[5], out[11], out[12], out[13], out[14], out[15]
+            aovs = [mi.Float(dr.select(refl, 1.0, 0.0)), mi.Float(dr.select(refr, 1.0, 0.0)),
+                    mi.Float(dr.select(diffuse0, 1.0, 0.0)), shape0, shape0 * shape0]
+            aovs += [mi.Float(dr.select(b, 1.0, 0.0)) for b in occ0]
+            return L, aovs
+
+        # ---- scalar: the lecture's recursion -------------------------------------------------------
+        def _trace(self, scene, ray, depth, info):
+            si = scene.ray_intersect(ray)
+            if not si.is_valid():
+                return mi.Spectrum(self.background)
+            bsdf = si.bsdf(ray)
+            glass, delta = split_flags(bsdf.flags())
+            if depth == 0:
+                info["shape"] = float([s.id() for s in self.shapes].index(si.shape.id()) + 1)
+            if not delta:
+                L, occluded = self._direct(scene, si, bsdf, True)
+                if depth == 0:
+                    info["diffuse"] = 1.0
+                    info["occ"] = [1.0 if b else 0.0 for b in occluded]
+                return L
+            if depth >= self.max_depth:
+                return mi.Spectrum(0.0)
+            L = mi.Spectrum(0.0)
+            components = (0, 1) if glass else (None,)
+            for comp in components:
+                ctx = mi.BSDFContext()
+                if comp is not None:
+                    ctx.component = comp
+                bs, w = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), True)
+                if bs.pdf <= 0 or dr.max(w) <= 0:
+                    continue
+                info["refr" if comp == 1 else "refl"] = 1.0
+                L += w * self._trace(scene, si.spawn_ray(si.to_world(bs.wo)), depth + 1, info)
+            return L
+
+        def _sample_scalar(self, scene, ray):
+            info = {"refl": 0.0, "refr": 0.0, "diffuse": 0.0, "shape": 0.0, "occ": [0.0] * self.n_lights}
+            L = self._trace(scene, mi.Ray3f(ray), 0, info)
+            aovs = [info["refl"], info["refr"], info["diffuse"], info["shape"], info["shape"] ** 2] + info["occ"]
+            return L, [mi.Float(a) for a in aovs]
+
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            if dr.is_jit_v(mi.Float):
+                L, aovs = self._sample_vector(scene, ray, active)
+            else:
+                L, aovs = self._sample_scalar(scene, ray)
+            return L, mi.Bool(active), aovs
+
+    return Whitted
+
+
+def make(scene, mi_scene):
+    """A configured Whitted integrator for ``scene`` (a scenes.Scene) and its loaded Mitsuba scene."""
+    mi = mitsuba()
+    import drjit as dr
+
+    variant = mi.variant()
+    if variant not in _classes:  # the base class is per variant
+        _classes[variant] = _define(mi, dr)
+    shapes = sorted(mi_scene.shapes(), key=lambda s: s.id())
+    return _classes[variant]().configure(
+        max_depth=scene.render.max_depth, background=scene.render.background, ambient=scene.render.ambient,
+        n_lights=len(scene.lights), has_glass=any(m.kind == "glass" for m in scene.materials.values()),
+        shapes=shapes)

@@ -1,0 +1,54 @@
+"""Mitsuba renders of a scene: the Whitted-like integrator (image + AOVs), or Mitsuba's own `path`."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scenes import Scene
+
+from . import integrator, translate
+from .variant import choose, mitsuba
+
+AOV_BASE = ["refl", "refr", "diffuse", "shape", "shape2"]
+
+
+@dataclass
+class MiRender:
+    image: np.ndarray  # H x W x 3 float32
+    aovs: dict[str, np.ndarray] = field(default_factory=dict)  # H x W float32 each
+    seconds: float = 0.0
+    variant: str = ""
+    spp: int = 1
+    pattern: str = "centers"
+    seed: int = 0
+
+
+def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None = None, seed: int = 0) -> MiRender:
+    mi = mitsuba()
+    spp = spp or scene.render.spp
+    pattern = pattern or scene.render.pattern
+    mi_scene = translate.load(scene, pattern=pattern, spp=spp, seed=seed)
+    integ = integrator.make(scene, mi_scene)
+    t0 = time.perf_counter()
+    out = np.array(mi.render(mi_scene, integrator=integ, spp=spp, seed=seed), dtype=np.float32)
+    seconds = time.perf_counter() - t0
+    names = integ.aov_names()
+    if out.shape[2] != 3 + len(names):
+        raise RuntimeError(f"unexpected film channels: {out.shape[2]} for {3 + len(names)}")
+    aovs = {n: np.ascontiguousarray(out[..., 3 + i]) for i, n in enumerate(names)}
+    return MiRender(image=np.ascontiguousarray(out[..., :3]), aovs=aovs, seconds=seconds,
+                    variant=choose().variant, spp=spp, pattern=pattern, seed=seed)
+
+
+def render_path(scene: Scene, *, spp: int = 256, seed: int = 0, max_depth: int | None = None) -> MiRender:
+    """Mitsuba's path tracer on the same scene (background as a constant environment emitter)."""
+    mi = mitsuba()
+    mi_scene = translate.load(scene, pattern="jittered", spp=spp, seed=seed, environment=True)
+    depth = max_depth if max_depth is not None else scene.render.max_depth + 2  # Whitted depth k ~ path k + 2
+    integ = mi.load_dict({"type": "path", "max_depth": int(depth), "hide_emitters": False})
+    t0 = time.perf_counter()
+    out = np.array(mi.render(mi_scene, integrator=integ, spp=spp, seed=seed), dtype=np.float32)
+    return MiRender(image=np.ascontiguousarray(out[..., :3]), seconds=time.perf_counter() - t0,
+                    variant=choose().variant, spp=spp, pattern="jittered", seed=seed)

@@ -1,0 +1,192 @@
+"""Stored references: ``reference/images/<set>/<scene>/`` with what made them.
+
+- ``exact.exr``: the Whitted-like integrator on the scene's own deterministic sub-pixel centres (the
+  tracer's points), RGB plus the region AOVs as extra channels.
+- ``converged.exr``: jittered, many samples, mean of independent passes, with ``var_R/G/B`` channels: the
+  per-sample variance estimated from the passes (variance of an N-sample mean is var / N).
+- ``meta.json``: scene digest, integrator/translator versions, Mitsuba and Dr.Jit versions, variant,
+  spp, pattern, seeds, render time, and the sha256 of each image file. Written last.
+
+Every file is written to a temporary name and moved into place, so an interrupted update leaves the old
+reference whole.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import os
+import platform
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import scenes
+from scenes import Scene
+from scenes.images import read_exr, write_exr
+
+from . import integrator
+from .render import render_whitted
+
+STORE = Path(__file__).resolve().parent / "images"
+TRANSLATOR_VERSION = 1  # bump when translate.py changes what Mitsuba renders
+CONVERGED_PASSES = 16
+CONVERGED_SPP_PER_PASS = 64
+KINDS = ("exact", "converged")
+
+
+def scene_key(path: Path) -> str:
+    """'canonical/mirror_sphere' for scenes/canonical/mirror_sphere.toml."""
+    path = Path(path).resolve()
+    try:
+        rel = path.relative_to(scenes.ROOT)
+        return str(rel.with_suffix(""))
+    except ValueError:
+        return f"other/{path.stem}"
+
+
+def folder(scene: Scene) -> Path:
+    return STORE / scene_key(scene.path)
+
+
+@dataclass
+class Status:
+    key: str
+    state: str  # fresh, missing, stale
+    why: str = ""
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def read_meta(scene: Scene) -> dict | None:
+    p = folder(scene) / "meta.json"
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def status(scene: Scene, kinds=KINDS) -> Status:
+    key = scene_key(scene.path)
+    meta = read_meta(scene)
+    if meta is None:
+        return Status(key, "missing", "no meta.json")
+    for kind in kinds:
+        f = folder(scene) / f"{kind}.exr"
+        if kind not in meta.get("images", {}) or not f.exists():
+            return Status(key, "missing", f"no {kind} reference")
+        if _sha(f) != meta["images"][kind]["sha256"]:
+            return Status(key, "stale", f"{kind}.exr does not match its record (interrupted or edited)")
+    if meta.get("scene_digest") != scene.digest:
+        return Status(key, "stale", "the scene changed since the reference was made")
+    if meta.get("integrator_version") != integrator.VERSION or meta.get("translator_version") != TRANSLATOR_VERSION:
+        return Status(key, "stale", "the integrator or the translation changed since")
+    return Status(key, "fresh")
+
+
+@dataclass
+class Reference:
+    """A stored reference as the checks use it."""
+
+    key: str
+    meta: dict
+    exact: np.ndarray | None = None
+    aovs: dict | None = None
+    converged: np.ndarray | None = None
+    sample_variance: np.ndarray | None = None  # per-sample variance (H x W x 3)
+    converged_spp: int = 0
+
+    @property
+    def converged_variance(self) -> np.ndarray:
+        """Variance of the stored converged mean."""
+        return self.sample_variance / self.converged_spp
+
+
+class MissingReference(LookupError):
+    pass
+
+
+def load(scene: Scene, kinds=KINDS) -> Reference:
+    st = status(scene, kinds)
+    if st.state != "fresh":
+        raise MissingReference(f"{st.key}: reference is {st.state} ({st.why}); make it with: "
+                               f"python -m reference update {scene.path}")
+    meta = read_meta(scene)
+    ref = Reference(key=st.key, meta=meta)
+    d = folder(scene)
+    if "exact" in kinds:
+        ref.exact = read_exr(d / "exact.exr")
+        ref.aovs = {n: read_exr(d / "exact.exr", n) for n in meta["images"]["exact"]["aovs"]}
+    if "converged" in kinds:
+        ref.converged = read_exr(d / "converged.exr")
+        ref.sample_variance = np.stack([read_exr(d / "converged.exr", f"var_{c}") for c in "RGB"], axis=-1)
+        ref.converged_spp = meta["images"]["converged"]["spp"]
+    return ref
+
+
+def _versions() -> dict:
+    import drjit
+    import mitsuba
+
+    from .variant import choose
+    c = choose()
+    return {"mitsuba": mitsuba.__version__, "drjit": drjit.__version__, "variant": c.variant,
+            "variant_reason": c.reason, "python": platform.python_version(), "machine": platform.machine()}
+
+
+def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CONVERGED_SPP_PER_PASS,
+                     seed0: int = 1000, progress=None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Mean of independent jittered passes and the per-sample variance estimated from them."""
+    means, seconds = [], 0.0
+    for p in range(passes):
+        r = render_whitted(scene, spp=spp, pattern="jittered", seed=seed0 + p)
+        means.append(r.image.astype(np.float64))
+        seconds += r.seconds
+        if progress:
+            progress(p + 1, passes)
+    stack = np.stack(means)
+    mean = stack.mean(0)
+    sample_var = stack.var(0, ddof=1) * spp  # Var(pass mean) = sigma^2 / spp
+    info = {"spp": passes * spp, "passes": passes, "spp_per_pass": spp, "pattern": "jittered",
+            "seeds": [seed0, seed0 + passes - 1], "seconds": seconds}
+    return mean.astype(np.float32), sample_var.astype(np.float32), info
+
+
+def _write_json(path: Path, data: dict) -> None:
+    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
+        f.write("\n")
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)
+
+
+def update(scene: Scene, kinds=KINDS, progress=None) -> dict:
+    """Renders and stores the reference (every file atomically, meta.json last)."""
+    d = folder(scene)
+    d.mkdir(parents=True, exist_ok=True)
+    old = read_meta(scene) or {}
+    images = dict(old.get("images", {})) if old.get("scene_digest") == scene.digest else {}
+    t0 = time.perf_counter()
+    if "exact" in kinds:
+        r = render_whitted(scene)
+        write_exr(d / "exact.exr", r.image, extra=r.aovs)
+        images["exact"] = {"spp": r.spp, "pattern": r.pattern, "seed": r.seed, "seconds": r.seconds,
+                           "aovs": list(r.aovs), "sha256": _sha(d / "exact.exr")}
+    if "converged" in kinds:
+        mean, var, info = render_converged(scene, progress=progress)
+        write_exr(d / "converged.exr", mean, extra={f"var_{c}": var[..., i] for i, c in enumerate("RGB")})
+        images["converged"] = {**info, "sha256": _sha(d / "converged.exr")}
+    meta = {"scene": str(Path(scene.path).resolve().relative_to(scenes.ROOT.parent))
+            if Path(scene.path).resolve().is_relative_to(scenes.ROOT.parent) else str(scene.path),
+            "scene_digest": scene.digest, "integrator_version": integrator.VERSION,
+            "translator_version": TRANSLATOR_VERSION, **_versions(), "images": images,
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "update_seconds": time.perf_counter() - t0}
+    _write_json(d / "meta.json", meta)
+    return meta

@@ -1,0 +1,97 @@
+"""Chooses the Mitsuba variant before Mitsuba is imported, and says why.
+
+Order: ``cuda_ad_rgb`` where a GPU works, ``llvm_ad_rgb`` where LLVM 16 or newer is found
+(``DRJIT_LIBLLVM_PATH``, then the usual library paths; LLVM 14/15 crash Dr.Jit with "Cannot select:
+fminimum"), else ``scalar_rgb``. ``WHITTED_MI_VARIANT`` forces one.
+"""
+from __future__ import annotations
+
+import glob
+import os
+import re
+from dataclasses import dataclass
+
+_SEARCH = ["/usr/lib/x86_64-linux-gnu/libLLVM.so.*", "/usr/lib/x86_64-linux-gnu/libLLVM-*.so*",
+           "/usr/lib/llvm-*/lib/libLLVM.so*", "/usr/lib64/libLLVM*.so*", "/usr/local/lib/libLLVM*.so*",
+           "/opt/homebrew/opt/llvm/lib/libLLVM.dylib"]
+
+
+@dataclass(frozen=True)
+class Choice:
+    variant: str
+    reason: str
+    llvm_path: str | None = None
+
+
+def _llvm_major(path: str) -> int | None:
+    m = re.search(r"libLLVM[-.]?(?:so\.)?(\d+)", os.path.basename(path)) or re.search(r"llvm-(\d+)", path)
+    return int(m.group(1)) if m else None
+
+
+def find_llvm() -> tuple[str | None, str]:
+    env = os.environ.get("DRJIT_LIBLLVM_PATH")
+    if env:
+        major = _llvm_major(env)
+        if os.path.exists(env) and (major is None or major >= 16):
+            return env, f"DRJIT_LIBLLVM_PATH={env}"
+        why = "does not exist" if not os.path.exists(env) else f"is LLVM {major} (16 or newer needed)"
+        note = f"DRJIT_LIBLLVM_PATH={env} {why}; "
+    else:
+        note = ""
+    found = sorted({p for pat in _SEARCH for p in glob.glob(pat)}, key=lambda p: -(_llvm_major(p) or 0))
+    for p in found:
+        if (_llvm_major(p) or 0) >= 16:
+            return p, note + f"found {p}"
+    seen = ", ".join(f"LLVM {_llvm_major(p)}" for p in found) or "none"
+    return None, note + f"no LLVM 16+ library found (seen: {seen}; install Debian's libllvm19)"
+
+
+def _gpu_present() -> bool:
+    return os.path.exists("/dev/nvidia0") or os.path.exists("/dev/nvidiactl")
+
+
+_chosen: Choice | None = None
+
+
+def choose() -> Choice:
+    """Sets the variant (once per process) and returns it with the reason."""
+    global _chosen
+    if _chosen is not None:
+        return _chosen
+    forced = os.environ.get("WHITTED_MI_VARIANT")
+    llvm, llvm_why = find_llvm()
+    if llvm:
+        os.environ["DRJIT_LIBLLVM_PATH"] = llvm  # must be set before drjit is imported
+    import mitsuba as mi
+
+    candidates = []
+    if forced:
+        candidates = [(forced, f"forced by WHITTED_MI_VARIANT={forced}")]
+    else:
+        if _gpu_present() and "cuda_ad_rgb" in mi.variants():
+            candidates.append(("cuda_ad_rgb", "an NVIDIA GPU is present"))
+        if llvm and "llvm_ad_rgb" in mi.variants():
+            candidates.append(("llvm_ad_rgb", llvm_why))
+        candidates.append(("scalar_rgb", f"fallback: {llvm_why}"))
+    errors = []
+    for variant, why in candidates:
+        try:
+            mi.set_variant(variant)
+            if variant != "scalar_rgb":  # a first kernel proves the backend works
+                import drjit as dr
+                dr.eval(dr.arange(mi.Float, 4) * 2)
+            _chosen = Choice(variant, why + ("; " + "; ".join(errors) if errors else ""), llvm)
+            break
+        except Exception as exc:  # an unusable backend: note it and fall back
+            errors.append(f"{variant} failed: {exc}")
+    else:
+        raise RuntimeError("no Mitsuba variant works: " + "; ".join(errors))
+    mi.set_log_level(mi.LogLevel.Error)
+    return _chosen
+
+
+def mitsuba():
+    """The ``mitsuba`` module with the chosen variant set."""
+    choose()
+    import mitsuba as mi
+    return mi

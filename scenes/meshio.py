@@ -1,0 +1,158 @@
+"""Minimal PLY (ASCII and binary) and OBJ readers: positions and polygon faces, nothing else."""
+from __future__ import annotations
+
+import numpy as np
+
+
+class MeshReadError(ValueError):
+    pass
+
+
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def _fan(polys: list[list[int]]) -> np.ndarray:
+    tris = [(p[0], p[k], p[k + 1]) for p in polys for k in range(1, len(p) - 1)]
+    return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+
+
+def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        raise MeshReadError("not a PLY file (no 'ply' magic or no 'end_header')")
+    header = data[:end].decode("ascii", "replace").splitlines()
+    body = data[end + len("end_header"):]
+    body = body[1:] if body[:1] == b"\n" else body[2:] if body[:2] == b"\r\n" else body
+    fmt, elements = None, []
+    for line in header[1:]:
+        tok = line.split()
+        if not tok or tok[0] in ("comment", "obj_info"):
+            continue
+        if tok[0] == "format":
+            fmt = tok[1] if len(tok) > 1 else None
+        elif tok[0] == "element" and len(tok) == 3:
+            elements.append((tok[1], int(tok[2]), []))
+        elif tok[0] == "property" and elements:
+            if tok[1] == "list" and len(tok) == 5:
+                elements[-1][2].append((tok[4], "list", _PLY_TYPES.get(tok[2]), _PLY_TYPES.get(tok[3])))
+            elif len(tok) == 3:
+                elements[-1][2].append((tok[2], "scalar", _PLY_TYPES.get(tok[1]), None))
+            else:
+                raise MeshReadError(f"cannot parse PLY header line {line!r}")
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise MeshReadError(f"unsupported PLY format {fmt!r}")
+    for name, _, props in elements:
+        for p in props:
+            if p[2] is None or (p[1] == "list" and p[3] is None):
+                raise MeshReadError(f"unknown property type in PLY element {name!r}")
+    verts, faces = None, []
+    if fmt == "ascii":
+        tokens = body.split()
+        pos = 0
+        for name, count, props in elements:
+            rows = []
+            for _ in range(count):
+                row = []
+                for pname, pkind, _, _ in props:
+                    if pkind == "list":
+                        n = int(tokens[pos]); pos += 1
+                        row.append([int(t) for t in tokens[pos:pos + n]]); pos += n
+                    else:
+                        row.append(float(tokens[pos])); pos += 1
+                rows.append(row)
+            if name == "vertex":
+                names = [p[0] for p in props]
+                verts = np.array([[r[names.index(c)] for c in "xyz"] for r in rows], dtype=np.float64)
+            elif name == "face":
+                faces = [r[0] for r in rows]
+    else:
+        endian = "<" if fmt == "binary_little_endian" else ">"
+        off = 0
+        for name, count, props in elements:
+            if all(p[1] == "scalar" for p in props):
+                dt = np.dtype([(p[0], endian + p[2]) for p in props])
+                arr = np.frombuffer(body, dtype=dt, count=count, offset=off)
+                off += dt.itemsize * count
+                if name == "vertex":
+                    verts = np.stack([arr[c].astype(np.float64) for c in "xyz"], axis=1)
+            else:
+                rows = None
+                if len(props) == 1:  # the usual face element: try all-triangles in one read
+                    _, _, ct, it = props[0]
+                    dt = np.dtype([("n", endian + ct), ("i", endian + it, (3,))])
+                    if off + dt.itemsize * count <= len(body):
+                        arr = np.frombuffer(body, dtype=dt, count=count, offset=off)
+                        if (arr["n"] == 3).all():
+                            rows = [[r] for r in arr["i"].tolist()]
+                            off += dt.itemsize * count
+                if rows is None:
+                    rows = []
+                    for _ in range(count):
+                        row = []
+                        for pname, pkind, ct, it in props:
+                            if pkind == "list":
+                                cdt = np.dtype(endian + ct)
+                                n = int(np.frombuffer(body, cdt, 1, off)[0]); off += cdt.itemsize
+                                idt = np.dtype(endian + it)
+                                row.append(np.frombuffer(body, idt, n, off).tolist()); off += idt.itemsize * n
+                            else:
+                                sdt = np.dtype(endian + ct)
+                                row.append(np.frombuffer(body, sdt, 1, off)[0]); off += sdt.itemsize
+                        rows.append(row)
+                if name == "face":
+                    faces = [r[[p[1] for p in props].index("list")] for r in rows]
+    if verts is None:
+        raise MeshReadError("PLY file has no vertex element with x, y, z")
+    return verts, _fan(faces)
+
+
+def read_obj(text: str) -> tuple[np.ndarray, np.ndarray]:
+    verts, polys = [], []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        tok = line.split()
+        if not tok:
+            continue
+        if tok[0] == "v":
+            if len(tok) < 4:
+                raise MeshReadError(f"OBJ line {lineno}: a vertex needs x y z")
+            verts.append([float(t) for t in tok[1:4]])
+        elif tok[0] == "f":
+            idx = []
+            for t in tok[1:]:
+                i = int(t.split("/")[0])
+                idx.append(i - 1 if i > 0 else len(verts) + i)
+            if len(idx) < 3:
+                raise MeshReadError(f"OBJ line {lineno}: a face needs 3 or more vertices")
+            polys.append(idx)
+    return np.asarray(verts, dtype=np.float64).reshape(-1, 3), _fan(polys)
+
+
+def read_mesh(data: bytes, suffix: str) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        if suffix == ".ply":
+            return read_ply(data)
+        if suffix == ".obj":
+            return read_obj(data.decode("utf-8", "replace"))
+    except MeshReadError:
+        raise
+    except (ValueError, IndexError, TypeError, UnicodeError) as exc:  # truncated or garbled file
+        raise MeshReadError(f"cannot parse the mesh file ({exc})") from None
+    raise MeshReadError(f"unsupported mesh file type {suffix!r} (use .ply or .obj)")
+
+
+def write_ply(path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Binary little-endian PLY, as the scene tools write them."""
+    v = np.ascontiguousarray(vertices, dtype="<f4")
+    f = np.empty(len(faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    f["n"], f["i"] = 3, faces
+    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(v)}\n"
+            "property float x\nproperty float y\nproperty float z\n"
+            f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n")
+    with open(path, "wb") as fh:
+        fh.write(head.encode("ascii"))
+        fh.write(v.tobytes())
+        fh.write(f.tobytes())

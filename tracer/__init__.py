@@ -1,0 +1,9 @@
+"""A recursive Whitted ray tracer: Python API over a compiled C++ core (``tracer._core``).
+
+    >>> import scenes, tracer
+    >>> r = tracer.render(scenes.load("scenes/canonical/mirror_sphere.toml"))
+    >>> r.image.shape, r.stats["rays_per_second"]
+"""
+from .render import Render, render
+
+__all__ = ["render", "Render"]

@@ -1,0 +1,152 @@
+"""``tracer.render``: flattens a validated ``Scene`` into arrays, runs the C++ core, returns a ``Render``."""
+from __future__ import annotations
+
+import math
+import os
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scenes import Scene
+from scenes.fields import MAX_SPP
+
+from . import _core
+
+MATERIAL_KINDS = {"diffuse": 0, "checker": 1, "mirror": 2, "glass": 3}
+
+
+@dataclass
+class Render:
+    """What one render produced. ``image`` is H x W x 3 float32 linear RGB radiance."""
+
+    image: np.ndarray
+    variance: np.ndarray  # variance of each pixel's mean, per channel
+    aovs: dict[str, np.ndarray]  # shape_id, material, reflection, refraction, occluded
+    stats: dict = field(default_factory=dict)
+    spp: int = 1
+    pattern: str = "centers"
+    seed: int = 0
+
+
+def _camera_array(scene: Scene) -> np.ndarray:
+    c = scene.camera
+    eye = np.asarray(c.eye, dtype=np.float64)
+    f = np.subtract(c.look_at, eye)
+    f /= np.linalg.norm(f)
+    r = np.cross(f, c.up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    ty = math.tan(math.radians(c.fov_y) / 2)
+    tx = ty * c.width / c.height
+    return np.concatenate([eye, f, r, u, [tx, ty]])[None, :]
+
+
+def flatten(scene: Scene) -> dict:
+    """The scene as the plain arrays the core takes (shape ids follow ``scene.shapes``)."""
+    names = list(scene.materials)
+    mats = np.zeros((len(names), 10))
+    for i, name in enumerate(names):
+        m = scene.materials[name]
+        row = mats[i]
+        row[0] = MATERIAL_KINDS[m.kind]
+        if m.kind == "diffuse":
+            row[1:4] = m.albedo
+        elif m.kind == "checker":
+            row[1:4], row[4:7], row[7] = m.albedo0, m.albedo1, m.square
+        elif m.kind == "mirror":
+            row[1:4] = m.reflectance
+        else:
+            row[8], row[9] = m.ior_inside, m.ior_outside
+    lights = np.zeros((len(scene.lights), 7))
+    for i, l in enumerate(scene.lights):
+        if l.kind == "point":
+            lights[i] = [0, *l.position, *l.intensity]
+        else:
+            lights[i] = [1, *l.direction, *l.irradiance]
+    spheres, sphere_shape, rects, rect_shape, tris, tri_shape = [], [], [], [], [], []
+    for sid, s in enumerate(scene.shapes):
+        if s.kind == "sphere":
+            spheres.append([*s.center, s.radius])
+            sphere_shape.append(sid)
+        elif s.kind == "rectangle":
+            rects.append([*s.center, *s.u, *s.v, *s.normal, s.size[0] / 2, s.size[1] / 2])
+            rect_shape.append(sid)
+        else:
+            tris.append(s.vertices[s.faces].reshape(-1, 9))
+            tri_shape.append(np.full(len(s.faces), sid, dtype=np.int32))
+    as2 = lambda rows, n: np.ascontiguousarray(np.asarray(rows, dtype=np.float64).reshape(-1, n))
+    ids = lambda x: np.ascontiguousarray(np.asarray(x, dtype=np.int32).reshape(-1))
+    return dict(camera=_camera_array(scene), materials=mats, lights=lights,
+                spheres=as2(spheres, 4), sphere_shape=ids(sphere_shape),
+                rects=as2(rects, 14), rect_shape=ids(rect_shape),
+                triangles=as2(np.concatenate(tris) if tris else [], 9),
+                tri_shape=ids(np.concatenate(tri_shape) if tri_shape else []),
+                shape_material=ids([names.index(s.material) for s in scene.shapes]),
+                width=scene.camera.width, height=scene.camera.height)
+
+
+def prepare(scene: Scene) -> "_core.Scene":
+    """Flattens the scene and builds its BVH once (reuse it for several renders of one scene)."""
+    if not isinstance(scene, Scene):
+        raise TypeError("tracer.render takes a scenes.Scene (use scenes.load(path))")
+    return _core.Scene(**flatten(scene))
+
+
+def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, threads: int | None = None,
+           seed: int = 0, progress=None, core: "_core.Scene | None" = None) -> Render:
+    """Renders ``scene``; ``spp`` and ``pattern`` default to the scene's render settings.
+
+    ``progress`` is called as progress(pixels_done, pixels_total) from the calling thread while the core
+    renders with the GIL released. Ctrl-C cancels the render (the core stops at the next tile) and
+    re-raises KeyboardInterrupt. The image is bit-identical for any ``threads``.
+    """
+    scene = scene.with_overrides(spp=spp, pattern=pattern) if (spp or pattern) else scene
+    st = scene.render
+    if threads is None:
+        threads = os.cpu_count() or 1
+    if not isinstance(threads, int) or not 1 <= threads <= 1024:
+        raise ValueError(f"threads must be an integer from 1 to 1024 (got {threads!r})")
+    if not isinstance(seed, int) or not 0 <= seed < 2 ** 63:
+        raise ValueError(f"seed must be a non-negative integer (got {seed!r})")
+    assert 1 <= st.spp <= MAX_SPP
+    core = core or prepare(scene)
+    h, w = scene.camera.height, scene.camera.width
+    image = np.zeros((h, w, 3), np.float32)
+    variance = np.zeros((h, w, 3), np.float32)
+    aovs = {"shape_id": np.zeros((h, w), np.int32), "material": np.zeros((h, w), np.int32),
+            "reflection": np.zeros((h, w), np.float32), "refraction": np.zeros((h, w), np.float32),
+            "occluded": np.zeros((h, w), np.float32)}
+    control = _core.Control()
+    bg_amb = np.array([st.background, st.ambient], dtype=np.float64)
+    result: dict = {}
+
+    def run():
+        try:
+            result["stats"] = core.render(st.max_depth, st.spp, st.pattern == "jittered", bg_amb, seed, threads,
+                                          image, variance, aovs["shape_id"], aovs["material"],
+                                          aovs["reflection"], aovs["refraction"], aovs["occluded"], control)
+        except BaseException as exc:  # surfaced in the calling thread
+            result["error"] = exc
+
+    worker = threading.Thread(target=run, name="tracer-render", daemon=True)
+    worker.start()
+    try:
+        while worker.is_alive():
+            worker.join(0.05)
+            if progress is not None:
+                progress(control.pixels_done, w * h)
+    except KeyboardInterrupt:
+        control.cancel()
+        worker.join()
+        raise
+    if "error" in result:
+        raise result["error"]
+    stats = dict(result["stats"])
+    rays = sum(stats[k] for k in ("camera_rays", "shadow_rays", "reflection_rays", "refraction_rays"))
+    stats.update(rays=rays, threads=threads, bvh_seconds=core.build_seconds, primitives=core.primitives,
+                 rays_per_second=rays / stats["seconds"] if stats["seconds"] > 0 else float("nan"),
+                 samples_per_second=stats["camera_rays"] / stats["seconds"] if stats["seconds"] > 0 else float("nan"))
+    if progress is not None:
+        progress(w * h, w * h)
+    return Render(image=image, variance=variance, aovs=aovs, stats=stats, spp=st.spp, pattern=st.pattern, seed=seed)

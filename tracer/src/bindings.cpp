@@ -1,0 +1,146 @@
+// The only file that sees Python: converts numpy arrays (already validated by tracer/flatten.py) into
+// SceneData, and releases the GIL while the core renders.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+
+#include <chrono>
+#include <stdexcept>
+#include <string>
+
+#include "scene.h"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+
+namespace {
+
+template <typename T, size_t C>
+using In2 = nb::ndarray<const T, nb::shape<-1, C>, nb::c_contig, nb::device::cpu>;
+using InI = nb::ndarray<const int32_t, nb::shape<-1>, nb::c_contig, nb::device::cpu>;
+using OutRgb = nb::ndarray<float, nb::shape<-1, -1, 3>, nb::c_contig, nb::device::cpu>;
+using OutF = nb::ndarray<float, nb::shape<-1, -1>, nb::c_contig, nb::device::cpu>;
+using OutI = nb::ndarray<int32_t, nb::shape<-1, -1>, nb::c_contig, nb::device::cpu>;
+
+wt::Vec3 v3(const double* p) { return {p[0], p[1], p[2]}; }
+
+void require(bool ok, const char* what) {
+    if (!ok) throw std::invalid_argument(what);
+}
+
+struct CoreScene {
+    wt::SceneData data;
+    double build_seconds = 0;
+
+    CoreScene(In2<double, 14> camera, In2<double, 10> materials, In2<double, 7> lights,
+              In2<double, 4> spheres, InI sphere_shape, In2<double, 14> rects, InI rect_shape,
+              In2<double, 9> triangles, InI tri_shape, InI shape_material, int width, int height) {
+        require(camera.shape(0) == 1, "camera must have one row");
+        require(width > 0 && height > 0, "resolution must be positive");
+        require(sphere_shape.shape(0) == spheres.shape(0) && rect_shape.shape(0) == rects.shape(0) &&
+                    tri_shape.shape(0) == triangles.shape(0), "shape id arrays must match primitives");
+        const double* c = camera.data();
+        data.camera = wt::Camera{v3(c), v3(c + 3), v3(c + 6), v3(c + 9), c[12], c[13], width, height};
+        for (size_t i = 0; i < materials.shape(0); ++i) {
+            const double* m = materials.data() + 10 * i;
+            int kind = static_cast<int>(m[0]);
+            require(kind >= 0 && kind <= 3, "unknown material kind");
+            data.materials.push_back(
+                wt::Material{static_cast<wt::MatKind>(kind), v3(m + 1), v3(m + 4), m[7], m[8], m[9]});
+        }
+        for (size_t i = 0; i < lights.shape(0); ++i) {
+            const double* l = lights.data() + 7 * i;
+            data.lights.push_back(wt::Light{l[0] != 0, v3(l + 1), v3(l + 4)});
+        }
+        const size_t n_shapes = shape_material.shape(0);
+        for (size_t i = 0; i < n_shapes; ++i) {
+            require(shape_material.data()[i] >= 0 &&
+                        static_cast<size_t>(shape_material.data()[i]) < data.materials.size(),
+                    "shape material out of range");
+            data.shape_material.push_back(shape_material.data()[i]);
+        }
+        auto shape_of = [&](const InI& ids, size_t i) {
+            int32_t s = ids.data()[i];
+            require(s >= 0 && static_cast<size_t>(s) < n_shapes, "primitive shape id out of range");
+            return static_cast<uint32_t>(s);
+        };
+        wt::Bvh& bvh = data.bvh;
+        for (size_t i = 0; i < spheres.shape(0); ++i) {
+            const double* s = spheres.data() + 4 * i;
+            bvh.spheres.push_back(wt::Sphere{v3(s), s[3]});
+            bvh.prims.push_back({wt::PrimKind::Sphere, static_cast<uint32_t>(i), shape_of(sphere_shape, i)});
+        }
+        for (size_t i = 0; i < rects.shape(0); ++i) {
+            const double* r = rects.data() + 14 * i;
+            bvh.rects.push_back(wt::Rect{v3(r), v3(r + 3), v3(r + 6), v3(r + 9), r[12], r[13]});
+            bvh.prims.push_back({wt::PrimKind::Rect, static_cast<uint32_t>(i), shape_of(rect_shape, i)});
+        }
+        for (size_t i = 0; i < triangles.shape(0); ++i) {
+            const double* t = triangles.data() + 9 * i;
+            wt::Vec3 a = v3(t), b = v3(t + 3), cc = v3(t + 6);
+            bvh.triangles.push_back(wt::Triangle{a, b - a, cc - a});
+            bvh.prims.push_back({wt::PrimKind::Triangle, static_cast<uint32_t>(i), shape_of(tri_shape, i)});
+        }
+        nb::gil_scoped_release release;
+        auto t0 = std::chrono::steady_clock::now();
+        bvh.build();
+        build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    }
+
+    nb::dict render(int max_depth, int spp, bool jittered, In2<double, 3> bg_amb, uint64_t seed, int threads,
+                    OutRgb image, OutRgb variance, OutI shape_id, OutI material, OutF reflection,
+                    OutF refraction, OutF occluded, wt::Control& control) {
+        const int w = data.camera.width, h = data.camera.height;
+        auto fits = [&](size_t a, size_t b) { return a == static_cast<size_t>(h) && b == static_cast<size_t>(w); };
+        require(fits(image.shape(0), image.shape(1)) && fits(variance.shape(0), variance.shape(1)) &&
+                    fits(shape_id.shape(0), shape_id.shape(1)) && fits(material.shape(0), material.shape(1)) &&
+                    fits(reflection.shape(0), reflection.shape(1)) &&
+                    fits(refraction.shape(0), refraction.shape(1)) && fits(occluded.shape(0), occluded.shape(1)),
+                "output arrays must be height x width");
+        require(bg_amb.shape(0) == 2, "bg_amb must be 2 x 3");
+        require(spp >= 1 && max_depth >= 0 && threads >= 1, "bad render settings");
+        data.settings = wt::Settings{max_depth, spp, jittered, v3(bg_amb.data()), v3(bg_amb.data() + 3), seed,
+                                     threads};
+        wt::Outputs out{image.data(), variance.data(), shape_id.data(), material.data(), reflection.data(),
+                        refraction.data(), occluded.data()};
+        wt::RayCounts counts;
+        bool finished;
+        double seconds;
+        {
+            nb::gil_scoped_release release;
+            auto t0 = std::chrono::steady_clock::now();
+            finished = wt::render(data, out, control, counts);
+            seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        }
+        nb::dict stats;
+        stats["finished"] = finished;
+        stats["seconds"] = seconds;
+        stats["camera_rays"] = counts.camera;
+        stats["shadow_rays"] = counts.shadow;
+        stats["reflection_rays"] = counts.reflection;
+        stats["refraction_rays"] = counts.refraction;
+        stats["nonfinite_samples"] = counts.nonfinite;
+        return stats;
+    }
+};
+
+}  // namespace
+
+NB_MODULE(_core, m) {
+    m.doc() = "C++ core of the Whitted tracer. Use tracer.render(); this module takes flat arrays.";
+    nb::class_<wt::Control>(m, "Control", "Progress of a render, and a flag that stops it early.")
+        .def(nb::init<>())
+        .def_prop_ro("pixels_done", [](const wt::Control& c) { return c.pixels_done.load(); })
+        .def("cancel", [](wt::Control& c) { c.cancel.store(true); });
+    nb::class_<CoreScene>(m, "Scene", "A flattened scene with its BVH built.")
+        .def(nb::init<In2<double, 14>, In2<double, 10>, In2<double, 7>, In2<double, 4>, InI, In2<double, 14>,
+                      InI, In2<double, 9>, InI, InI, int, int>(),
+             "camera"_a, "materials"_a, "lights"_a, "spheres"_a, "sphere_shape"_a, "rects"_a, "rect_shape"_a,
+             "triangles"_a, "tri_shape"_a, "shape_material"_a, "width"_a, "height"_a)
+        .def_ro("build_seconds", &CoreScene::build_seconds)
+        .def_prop_ro("bvh_nodes", [](const CoreScene& s) { return s.data.bvh.nodes.size(); })
+        .def_prop_ro("primitives", [](const CoreScene& s) { return s.data.bvh.prims.size(); })
+        .def("render", &CoreScene::render, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
+             "threads"_a, "image"_a, "variance"_a, "shape_id"_a, "material"_a, "reflection"_a,
+             "refraction"_a, "occluded"_a, "control"_a);
+}

@@ -1,0 +1,245 @@
+#include "bvh.h"
+
+#include <array>
+
+namespace wt {
+
+Aabb Bvh::bounds(const Prim& p) const {
+    Aabb b;
+    switch (p.kind) {
+        case PrimKind::Sphere: {
+            const Sphere& s = spheres[p.index];
+            b.grow(s.c - Vec3(s.r, s.r, s.r));
+            b.grow(s.c + Vec3(s.r, s.r, s.r));
+            break;
+        }
+        case PrimKind::Rect: {
+            const Rect& r = rects[p.index];
+            for (int i = 0; i < 4; ++i)
+                b.grow(r.c + r.u * ((i & 1) ? r.hu : -r.hu) + r.v * ((i & 2) ? r.hv : -r.hv));
+            break;
+        }
+        case PrimKind::Triangle: {
+            const Triangle& t = triangles[p.index];
+            b.grow(t.v0); b.grow(t.v0 + t.e1); b.grow(t.v0 + t.e2);
+            break;
+        }
+    }
+    // Pad by a few ulps of the coordinates so that slab tests are conservative.
+    Vec3 pad = vmax(vmax(b.lo * -1.0, b.lo), vmax(b.hi * -1.0, b.hi)) * 1e-12;
+    b.lo = b.lo - pad;
+    b.hi = b.hi + pad;
+    return b;
+}
+
+void Bvh::build() {
+    const uint32_t n = static_cast<uint32_t>(prims.size());
+    std::vector<uint32_t> ids(n);
+    std::vector<Aabb> boxes(n);
+    std::vector<Vec3> cents(n);
+    for (uint32_t i = 0; i < n; ++i) {
+        ids[i] = i;
+        boxes[i] = bounds(prims[i]);
+        cents[i] = boxes[i].centre();
+    }
+    nodes.clear();
+    nodes.reserve(n ? 2 * n : 1);
+    std::vector<Prim> ordered;
+    ordered.reserve(n);
+    if (n == 0) {
+        nodes.push_back(BvhNode{Aabb{}, 0, 0, 0});
+    } else {
+        build_rec(ids, boxes, cents, 0, n, ordered);
+    }
+    prims.swap(ordered);
+}
+
+uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, std::vector<Vec3>& cents,
+                        uint32_t begin, uint32_t end, std::vector<Prim>& out) {
+    constexpr int kBins = 16;
+    constexpr uint32_t kLeafMax = 4;
+    const uint32_t node_index = static_cast<uint32_t>(nodes.size());
+    nodes.push_back(BvhNode{});
+    Aabb box, cbox;
+    for (uint32_t i = begin; i < end; ++i) {
+        box.grow(boxes[ids[i]]);
+        cbox.grow(cents[ids[i]]);
+    }
+    nodes[node_index].box = box;
+    const uint32_t count = end - begin;
+
+    auto make_leaf = [&]() {
+        nodes[node_index].first = static_cast<uint32_t>(out.size());
+        nodes[node_index].count = static_cast<uint16_t>(count);
+        for (uint32_t i = begin; i < end; ++i) out.push_back(prims[ids[i]]);
+        return node_index;
+    };
+    if (count <= 1) return make_leaf();
+
+    // Binned SAH over the centroid bounds, all three axes.
+    double best_cost = std::numeric_limits<double>::infinity();
+    int best_axis = -1, best_split = 0;
+    for (int axis = 0; axis < 3; ++axis) {
+        double lo = cbox.lo[axis], ext = cbox.hi[axis] - lo;
+        if (!(ext > 0)) continue;
+        std::array<Aabb, kBins> bin_box{};
+        std::array<uint32_t, kBins> bin_n{};
+        for (uint32_t i = begin; i < end; ++i) {
+            int b = std::min(kBins - 1, static_cast<int>((cents[ids[i]][axis] - lo) / ext * kBins));
+            bin_n[b]++;
+            bin_box[b].grow(boxes[ids[i]]);
+        }
+        std::array<double, kBins> right_area{};
+        std::array<uint32_t, kBins> right_n{};
+        Aabb acc;
+        uint32_t accn = 0;
+        for (int b = kBins - 1; b > 0; --b) {
+            acc.grow(bin_box[b]);
+            accn += bin_n[b];
+            right_area[b] = acc.area();
+            right_n[b] = accn;
+        }
+        Aabb left;
+        uint32_t leftn = 0;
+        for (int s = 1; s < kBins; ++s) {
+            left.grow(bin_box[s - 1]);
+            leftn += bin_n[s - 1];
+            if (leftn == 0 || right_n[s] == 0) continue;
+            double cost = left.area() * leftn + right_area[s] * right_n[s];
+            if (cost < best_cost) { best_cost = cost; best_axis = axis; best_split = s; }
+        }
+    }
+    // Traversal cost 1 against one intersection per primitive: small nodes stop when a split does not pay.
+    const double leaf_cost = box.area() * count;
+    if (best_axis < 0) {
+        if (count <= 16) return make_leaf();  // coincident centroids: a small leaf, else halve the list
+    } else if (count <= kLeafMax && best_cost + box.area() >= leaf_cost) {
+        return make_leaf();
+    }
+    uint32_t mid;
+    if (best_axis >= 0) {
+        double lo = cbox.lo[best_axis], ext = cbox.hi[best_axis] - lo;
+        auto it = std::partition(ids.begin() + begin, ids.begin() + end, [&](uint32_t id) {
+            int b = std::min(kBins - 1, static_cast<int>((cents[id][best_axis] - lo) / ext * kBins));
+            return b < best_split;
+        });
+        mid = static_cast<uint32_t>(it - ids.begin());
+    } else {  // all centroids coincide: split the list in half
+        mid = begin + count / 2;
+        best_axis = 0;
+    }
+    if (mid == begin || mid == end) mid = begin + count / 2;
+    build_rec(ids, boxes, cents, begin, mid, out);
+    uint32_t second = build_rec(ids, boxes, cents, mid, end, out);
+    nodes[node_index].first = second;
+    nodes[node_index].count = 0;
+    nodes[node_index].axis = static_cast<uint8_t>(best_axis);
+    return node_index;
+}
+
+namespace {
+struct RayBoxTest {
+    Vec3 o, inv;
+    int neg[3];
+    explicit RayBoxTest(const Ray& r) : o(r.o) {
+        // A zero direction component would give 0 * inf = NaN in the slab test; a huge finite inverse
+        // gives the right answer (the slab is either always or never crossed).
+        auto safe = [](double d) { return std::fabs(d) < 1e-300 ? std::copysign(1e300, d) : 1.0 / d; };
+        inv = Vec3(safe(r.d.x), safe(r.d.y), safe(r.d.z));
+        neg[0] = inv.x < 0; neg[1] = inv.y < 0; neg[2] = inv.z < 0;
+    }
+    bool hit(const Aabb& b, double tmin, double tmax) const {
+        const Vec3* bb[2] = {&b.lo, &b.hi};
+        double t0x = ((*bb[neg[0]]).x - o.x) * inv.x, t1x = ((*bb[1 - neg[0]]).x - o.x) * inv.x;
+        double t0y = ((*bb[neg[1]]).y - o.y) * inv.y, t1y = ((*bb[1 - neg[1]]).y - o.y) * inv.y;
+        double t0z = ((*bb[neg[2]]).z - o.z) * inv.z, t1z = ((*bb[1 - neg[2]]).z - o.z) * inv.z;
+        double lo = std::max({t0x, t0y, t0z, tmin});
+        double hi = std::min({t1x, t1y, t1z, tmax}) * (1 + 1e-12);
+        return lo <= hi;
+    }
+};
+}  // namespace
+
+bool Bvh::hit_prim(const Prim& p, const Ray& ray, Interval iv, double& t, double& a, double& b) const {
+    switch (p.kind) {
+        case PrimKind::Sphere: return wt::intersect(spheres[p.index], ray, iv, t);
+        case PrimKind::Rect: return wt::intersect(rects[p.index], ray, iv, t, a, b);
+        case PrimKind::Triangle: return wt::intersect(triangles[p.index], ray, iv, t);
+    }
+    return false;
+}
+
+bool Bvh::intersect(const Ray& ray, Interval iv, Hit& hit) const {
+    if (prims.empty()) return false;
+    RayBoxTest test(ray);
+    uint32_t stack[128];
+    int sp = 0;
+    uint32_t node = 0;
+    bool found = false;
+    while (true) {
+        const BvhNode& n = nodes[node];
+        if (test.hit(n.box, iv.lo, iv.hi)) {
+            if (n.count > 0) {
+                for (uint32_t i = n.first; i < n.first + n.count; ++i) {
+                    double t, a = 0, b = 0;
+                    if (hit_prim(prims[i], ray, iv, t, a, b)) {
+                        iv.hi = t;
+                        hit = Hit{t, i, a, b};
+                        found = true;
+                    }
+                }
+            } else {
+                // Visit the child on the ray's side of the split first.
+                uint32_t first = node + 1, second = n.first;
+                if (test.neg[n.axis]) std::swap(first, second);
+                if (sp < 128) stack[sp++] = second;
+                node = first;
+                continue;
+            }
+        }
+        if (sp == 0) break;
+        node = stack[--sp];
+    }
+    return found;
+}
+
+bool Bvh::occluded(const Ray& ray, Interval iv) const {
+    if (prims.empty()) return false;
+    RayBoxTest test(ray);
+    uint32_t stack[128];
+    int sp = 0;
+    uint32_t node = 0;
+    while (true) {
+        const BvhNode& n = nodes[node];
+        if (test.hit(n.box, iv.lo, iv.hi)) {
+            if (n.count > 0) {
+                for (uint32_t i = n.first; i < n.first + n.count; ++i) {
+                    double t, a, b;
+                    if (hit_prim(prims[i], ray, iv, t, a, b)) return true;
+                }
+            } else {
+                if (sp < 128) stack[sp++] = n.first;
+                node = node + 1;
+                continue;
+            }
+        }
+        if (sp == 0) break;
+        node = stack[--sp];
+    }
+    return false;
+}
+
+Vec3 Bvh::normal(const Hit& h, const Vec3& p) const {
+    const Prim& pr = prims[h.prim];
+    switch (pr.kind) {
+        case PrimKind::Sphere: return normalize(p - spheres[pr.index].c);
+        case PrimKind::Rect: return rects[pr.index].n;
+        case PrimKind::Triangle: {
+            const Triangle& t = triangles[pr.index];
+            return normalize(cross(t.e1, t.e2));
+        }
+    }
+    return {0, 0, 1};
+}
+
+}  // namespace wt

@@ -1,0 +1,51 @@
+// A bounding volume hierarchy over all primitives (spheres, rectangles, triangles), built with the
+// binned surface-area heuristic and flattened depth-first for traversal.
+#pragma once
+#include <vector>
+
+#include "geometry.h"
+
+namespace wt {
+
+enum class PrimKind : uint8_t { Sphere, Rect, Triangle };
+
+struct Prim {
+    PrimKind kind;
+    uint32_t index;  // into the kind's array
+    uint32_t shape;  // scene shape id (material and AOV)
+};
+
+struct Hit {
+    double t;
+    uint32_t prim;  // index into Bvh::prims
+    double a, b;    // rectangle local coordinates
+};
+
+struct BvhNode {
+    Aabb box;
+    uint32_t first;  // leaf: first prim; inner: index of the second child (the first follows the node)
+    uint16_t count;  // leaf: prim count; 0 for inner nodes
+    uint8_t axis;
+};
+
+class Bvh {
+public:
+    std::vector<Sphere> spheres;
+    std::vector<Rect> rects;
+    std::vector<Triangle> triangles;
+    std::vector<Prim> prims;  // reordered by the build
+    std::vector<BvhNode> nodes;
+
+    void build();
+    bool intersect(const Ray& ray, Interval iv, Hit& hit) const;
+    bool occluded(const Ray& ray, Interval iv) const;
+    Aabb bounds(const Prim& p) const;
+    Vec3 normal(const Hit& h, const Vec3& p) const;  // unit geometric normal
+
+private:
+    uint32_t build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, std::vector<Vec3>& cents,
+                       uint32_t begin, uint32_t end, std::vector<Prim>& out);
+    bool hit_prim(const Prim& p, const Ray& ray, Interval iv, double& t, double& a, double& b) const;
+};
+
+}  // namespace wt
