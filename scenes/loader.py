@@ -205,7 +205,7 @@ def _typed(ctx: _Ctx, key: str, raw: Any, specs: dict[str, dict]) -> tuple[str, 
         ctx.error(key, f"must be a table, not {_typename(raw)}")
         return None
     kind = raw.get("type")
-    if kind not in specs:
+    if not isinstance(kind, str) or kind not in specs:
         ctx.error(f"{key}.type", ("missing" if kind is None else f"unknown type {kind!r}")
                   + f" (one of {', '.join(map(repr, specs))})")
         return None

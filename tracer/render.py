@@ -14,6 +14,7 @@ from scenes.fields import MAX_SPP
 from . import _core
 
 MATERIAL_KINDS = {"diffuse": 0, "checker": 1, "mirror": 2, "glass": 3}
+FAULTS = {"no_shadows": _core.FAULT_NO_SHADOWS, "constant_fresnel": _core.FAULT_CONSTANT_FRESNEL}
 
 
 @dataclass
@@ -94,13 +95,16 @@ def prepare(scene: Scene) -> "_core.Scene":
 
 
 def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, threads: int | None = None,
-           seed: int = 0, progress=None, core: "_core.Scene | None" = None) -> Render:
+           seed: int = 0, progress=None, core: "_core.Scene | None" = None, faults: int = 0) -> Render:
     """Renders ``scene``; ``spp`` and ``pattern`` default to the scene's render settings.
 
     ``progress`` is called as progress(pixels_done, pixels_total) from the calling thread while the core
     renders with the GIL released. Ctrl-C cancels the render (the core stops at the next tile) and
-    re-raises KeyboardInterrupt. The image is bit-identical for any ``threads``.
+    re-raises KeyboardInterrupt. The image is bit-identical for any ``threads``. ``faults`` plants known
+    bugs (``tracer.FAULTS``) for the gate's own tests; leave it 0.
     """
+    if not isinstance(scene, Scene):
+        raise TypeError("tracer.render takes a scenes.Scene (use scenes.load(path))")
     scene = scene.with_overrides(spp=spp, pattern=pattern) if (spp or pattern) else scene
     st = scene.render
     if threads is None:
@@ -125,7 +129,8 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
         try:
             result["stats"] = core.render(st.max_depth, st.spp, st.pattern == "jittered", bg_amb, seed, threads,
                                           image, variance, aovs["shape_id"], aovs["material"],
-                                          aovs["reflection"], aovs["refraction"], aovs["occluded"], control)
+                                          aovs["reflection"], aovs["refraction"], aovs["occluded"], control,
+                                          faults)
         except BaseException as exc:  # surfaced in the calling thread
             result["error"] = exc
 

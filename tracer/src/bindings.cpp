@@ -89,7 +89,7 @@ struct CoreScene {
 
     nb::dict render(int max_depth, int spp, bool jittered, In2<double, 3> bg_amb, uint64_t seed, int threads,
                     OutRgb image, OutRgb variance, OutI shape_id, OutI material, OutF reflection,
-                    OutF refraction, OutF occluded, wt::Control& control) {
+                    OutF refraction, OutF occluded, wt::Control& control, uint32_t faults) {
         const int w = data.camera.width, h = data.camera.height;
         auto fits = [&](size_t a, size_t b) { return a == static_cast<size_t>(h) && b == static_cast<size_t>(w); };
         require(fits(image.shape(0), image.shape(1)) && fits(variance.shape(0), variance.shape(1)) &&
@@ -100,7 +100,7 @@ struct CoreScene {
         require(bg_amb.shape(0) == 2, "bg_amb must be 2 x 3");
         require(spp >= 1 && max_depth >= 0 && threads >= 1, "bad render settings");
         data.settings = wt::Settings{max_depth, spp, jittered, v3(bg_amb.data()), v3(bg_amb.data() + 3), seed,
-                                     threads};
+                                     threads, faults};
         wt::Outputs out{image.data(), variance.data(), shape_id.data(), material.data(), reflection.data(),
                         refraction.data(), occluded.data()};
         wt::RayCounts counts;
@@ -132,6 +132,8 @@ NB_MODULE(_core, m) {
         .def(nb::init<>())
         .def_prop_ro("pixels_done", [](const wt::Control& c) { return c.pixels_done.load(); })
         .def("cancel", [](wt::Control& c) { c.cancel.store(true); });
+    m.attr("FAULT_NO_SHADOWS") = static_cast<uint32_t>(wt::kNoShadows);
+    m.attr("FAULT_CONSTANT_FRESNEL") = static_cast<uint32_t>(wt::kConstantFresnel);
     nb::class_<CoreScene>(m, "Scene", "A flattened scene with its BVH built.")
         .def(nb::init<In2<double, 14>, In2<double, 10>, In2<double, 7>, In2<double, 4>, InI, In2<double, 14>,
                       InI, In2<double, 9>, InI, InI, int, int>(),
@@ -142,5 +144,5 @@ NB_MODULE(_core, m) {
         .def_prop_ro("primitives", [](const CoreScene& s) { return s.data.bvh.prims.size(); })
         .def("render", &CoreScene::render, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
              "threads"_a, "image"_a, "variance"_a, "shape_id"_a, "material"_a, "reflection"_a,
-             "refraction"_a, "occluded"_a, "control"_a);
+             "refraction"_a, "occluded"_a, "control"_a, "faults"_a = 0);
 }

@@ -97,8 +97,10 @@ inline bool intersect(const Rect& r, const Ray& ray, Interval iv, double& t_out,
     return true;
 }
 
-// Triangle: Moller-Trumbore; edges and vertices count as hits (closed barycentric range), so rays through
-// a shared edge never slip between two triangles. A zero-area triangle has det == 0 and is never hit.
+// Triangle: Moller-Trumbore in double. Barycentrics get a tolerance of 1e-12 (far above double rounding,
+// far below any visible size) so that a ray through an edge shared by two triangles hits at least one of
+// them: no cracks. A zero-area triangle has det == 0 and is never hit.
+constexpr double kBarycentricSlack = 1e-12;
 inline bool intersect(const Triangle& tri, const Ray& ray, Interval iv, double& t_out) {
     Vec3 pv = cross(ray.d, tri.e2);
     double det = dot(tri.e1, pv);
@@ -106,10 +108,10 @@ inline bool intersect(const Triangle& tri, const Ray& ray, Interval iv, double& 
     double inv = 1.0 / det;
     Vec3 tv = ray.o - tri.v0;
     double u = dot(tv, pv) * inv;
-    if (u < 0 || u > 1) return false;
+    if (u < -kBarycentricSlack || u > 1 + kBarycentricSlack) return false;
     Vec3 qv = cross(tv, tri.e1);
     double v = dot(ray.d, qv) * inv;
-    if (v < 0 || u + v > 1) return false;
+    if (v < -kBarycentricSlack || u + v > 1 + kBarycentricSlack) return false;
     double t = dot(tri.e2, qv) * inv;
     if (!iv.contains(t)) return false;
     t_out = t;

@@ -75,7 +75,8 @@ struct Tracer {
             double cos_theta = dot(nf, l);
             if (!(cos_theta > 0)) continue;  // the light is behind this side of the surface
             counts.shadow++;
-            if (s.bvh.occluded(Ray{origin, l}, Interval{0, dist * (1 - 1e-9)})) {
+            if (!(s.settings.faults & kNoShadows) &&
+                s.bvh.occluded(Ray{origin, l}, Interval{0, dist * (1 - 1e-9)})) {
                 occluded++;
                 continue;
             }
@@ -126,6 +127,7 @@ struct Tracer {
             double rp = (n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t);
             F = 0.5 * (rs * rs + rp * rp);
         }
+        if (s.settings.faults & kConstantFresnel) F = sin2_t < 1 ? 0.1 : 1.0;
         Vec3 L{0, 0, 0};
         if (F > 0) {
             counts.reflection++;

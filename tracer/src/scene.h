@@ -29,6 +29,9 @@ struct Camera {
     int width, height;
 };
 
+// Planted bugs for the gate's own tests (mutation testing): a gate that passes these is broken.
+enum Fault : uint32_t { kNoFault = 0, kNoShadows = 1, kConstantFresnel = 2 };
+
 struct Settings {
     int max_depth;
     int spp;
@@ -36,6 +39,7 @@ struct Settings {
     Vec3 background, ambient;
     uint64_t seed;
     int threads;
+    uint32_t faults = kNoFault;
 };
 
 struct SceneData {

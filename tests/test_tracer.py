@@ -1,0 +1,304 @@
+"""The tracer against closed forms, edge cases of intersection, determinism, and its command line."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import analytic
+import scenes
+import tracer
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def camera_dirs(scene, spp_offsets=((0.5, 0.5),)):
+    """Pixel-centre ray directions from SPEC.md's camera model (written out independently here)."""
+    c = scene.camera
+    f = np.subtract(c.look_at, c.eye)
+    f = f / np.linalg.norm(f)
+    r = np.cross(f, c.up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    ty = math.tan(math.radians(c.fov_y) / 2)
+    tx = ty * c.width / c.height
+    ox, oy = spp_offsets[0]
+    px = np.arange(c.width) + ox
+    py = np.arange(c.height) + oy
+    sx = (2 * px / c.width - 1) * tx
+    sy = (1 - 2 * py / c.height) * ty
+    d = f[None, None] + sx[None, :, None] * r[None, None] + sy[:, None, None] * u[None, None]
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def test_lit_plane_matches_closed_form_pixel_by_pixel():
+    light, I, albedo = np.array([0.3, 2.0, -0.2]), 10.0, 0.5
+    s = scenes.loads(analytic.lit_plane(light=tuple(light), intensity=I, albedo=albedo))
+    img = tracer.render(s, spp=1).image
+    eye = np.array(s.camera.eye)
+    d = camera_dirs(s)
+    t = -eye[1] / d[..., 1]
+    p = eye + d * t[..., None]
+    to = light - p
+    r2 = (to ** 2).sum(-1)
+    cos = to[..., 1] / np.sqrt(r2)
+    expected = albedo / math.pi * I * cos / r2
+    np.testing.assert_allclose(img[..., 0], expected, rtol=1e-6)
+
+
+def test_closed_sphere_is_half_everywhere():
+    # pbrt-v4's analytic test: radiance 0.5 inside a diffuse sphere (albedo 0.5) around a light of intensity pi.
+    img = tracer.render(scenes.loads(analytic.closed_sphere()), spp=4).image
+    np.testing.assert_allclose(img, 0.5, atol=1e-6)
+
+
+@pytest.mark.parametrize("ior", [1.5, 1.33, 2.4])
+def test_fresnel_at_normal_incidence(ior):
+    refl = tracer.render(scenes.loads(analytic.fresnel_reflection(ior)), spp=1).image[1, 1, 0]
+    trans = tracer.render(scenes.loads(analytic.fresnel_transmission(ior)), spp=1).image[1, 1, 0]
+    F = analytic.normal_fresnel(ior)
+    assert refl == pytest.approx(F, rel=1e-6)  # 0.04 for IOR 1.5
+    assert trans == pytest.approx((1 - F) / ior ** 2, rel=1e-6)  # 0.4267 for IOR 1.5, as Mitsuba
+
+
+def test_fresnel_04_for_glass():
+    assert tracer.render(scenes.loads(analytic.fresnel_reflection(1.5)), spp=1).image[1, 1, 0] == pytest.approx(0.04)
+
+
+def test_total_internal_reflection_at_the_critical_angle():
+    ior = 1.5
+    critical = math.degrees(math.asin(1 / ior))  # 41.81 degrees
+    for angle in (10.0, 30.0, critical - 0.05):
+        v = tracer.render(scenes.loads(analytic.inside_glass(angle, ior))).image[0, 0, 0]
+        F = analytic.fresnel(math.cos(math.radians(angle)), ior, 1.0)
+        assert v == pytest.approx((1 - F) * ior ** 2, rel=1e-5), angle  # leaving glass: radiance x n^2
+    for angle in (critical + 0.05, 60.0, 85.0):
+        assert tracer.render(scenes.loads(analytic.inside_glass(angle, ior))).image[0, 0, 0] == 0.0, angle
+
+
+@pytest.mark.parametrize("theta", [20.0, 45.0, 60.0])
+def test_glass_slab_lateral_offset(theta):
+    t, n = 0.5, 1.5
+    th = math.radians(theta)
+    # Where the unrefracted ray would meet the wall, minus the analytic lateral offset along the wall.
+    straight_x = math.tan(th) * (t + 1.0)
+    shift = analytic.slab_offset(theta, t, n) / math.cos(th)
+    hit = tracer.render(scenes.loads(analytic.slab(theta, t, n, straight_x - shift)), spp=1).image[0, 0, 0]
+    miss = tracer.render(scenes.loads(analytic.slab(theta, t, n, straight_x)), spp=1).image[0, 0, 0]
+    cos_t = math.sqrt(1 - (math.sin(th) / n) ** 2)
+    F1 = analytic.fresnel(math.cos(th), 1.0, n)
+    F2 = analytic.fresnel(cos_t, n, 1.0)
+    assert hit == pytest.approx((1 - F1) * (1 - F2), rel=1e-5)  # the n^2 factors cancel across the slab
+    assert miss == 0.0
+
+
+def test_mirror_shows_the_mirrored_view():
+    a = tracer.render(scenes.loads(analytic.mirror_view(True, 0.8)), spp=1).image
+    b = tracer.render(scenes.loads(analytic.mirror_view(False)), spp=1).image[:, ::-1]
+    close = np.isclose(a, 0.8 * b, rtol=1e-6, atol=1e-7).all(-1)
+    assert close.mean() > 0.995  # a sample exactly on a checker edge may fall either way
+
+
+def scene_text(shapes: str, camera: str, extra: str = "") -> str:
+    return textwrap.dedent(f"""
+        format = 1
+        [camera]
+        {camera}
+        [render]
+        background = [0.25, 0.5, 1.0]
+        ambient = [1.0, 1.0, 1.0]
+        [materials.white]
+        type = "diffuse"
+        albedo = [1.0, 1.0, 1.0]
+        {extra}
+    """) + textwrap.dedent(shapes)
+
+
+def _floor(y):
+    return f"""
+        [[shapes]]
+        type = "rectangle"
+        material = "white"
+        center = [0.0, {y}, -5.0]
+        normal = [0.0, 1.0, 0.0]
+        u_axis = [1.0, 0.0, 0.0]
+        size = [10.0, 10.0]
+    """
+
+
+def test_ray_parallel_to_a_rectangle_misses_it():
+    cam = "eye = [0.0, 0.0, 0.0]\nlook_at = [0.0, 0.0, -1.0]\nfov_y = 30.0\nwidth = 5\nheight = 5"
+    img = tracer.render(scenes.loads(scene_text(_floor(-1.0), cam)), spp=1).image
+    assert np.isfinite(img).all()
+    np.testing.assert_array_equal(img[2, 2], [0.25, 0.5, 1.0])  # the centre row is parallel: background
+    assert (img[4, :, 0] == 1.0).all()  # below the horizon: the floor (ambient x albedo 1)
+    # Camera in the plane itself: every ray is parallel or starts on it, and none may hit it.
+    img = tracer.render(scenes.loads(scene_text(_floor(0.0), cam)), spp=4).image
+    assert (img == np.array([0.25, 0.5, 1.0], np.float32)).all()
+
+
+def test_tangent_ray_and_camera_inside_a_sphere():
+    tangent = scenes.loads(scene_text("""
+        [[shapes]]
+        type = "sphere"
+        material = "white"
+        center = [1.0, 0.0, -5.0]
+        radius = 1.0
+    """, "eye = [0.0, 0.0, 0.0]\nlook_at = [0.0, 0.0, -1.0]\nfov_y = 0.001\nwidth = 1\nheight = 1"))
+    v = tracer.render(tangent).image[0, 0]
+    assert np.isfinite(v).all() and (np.allclose(v, 1.0) or np.allclose(v, [0.25, 0.5, 1.0]))
+    inside = scenes.loads(scene_text("""
+        [[shapes]]
+        type = "sphere"
+        material = "white"
+        center = [0.0, 0.0, 0.0]
+        radius = 3.0
+    """, "eye = [0.5, 0.2, 0.1]\nlook_at = [0.0, 0.0, -1.0]\nfov_y = 120.0\nwidth = 16\nheight = 12"))
+    r = tracer.render(inside)
+    np.testing.assert_allclose(r.image, 1.0)  # every ray hits the inside: no hole, no self-hit at the origin
+    assert (r.aovs["shape_id"] == 0).all()
+
+
+def test_rays_through_shared_triangle_edges_and_vertices_never_slip_through():
+    # A fan of 8 triangles around the point the centre pixel looks at, and a 2-triangle quad's diagonal.
+    n = 8
+    verts = [[0.0, 0.0, -3.0]] + [[2 * math.cos(2 * math.pi * k / n), 2 * math.sin(2 * math.pi * k / n), -3.0]
+                                   for k in range(n)]
+    faces = [[0, 1 + k, 1 + (k + 1) % n] for k in range(n)]
+    s = scenes.loads(scene_text(f"""
+        [[shapes]]
+        type = "mesh"
+        material = "white"
+        vertices = {verts}
+        faces = {faces}
+    """, "eye = [0.0, 0.0, 0.0]\nlook_at = [0.0, 0.0, -1.0]\nfov_y = 30.0\nwidth = 65\nheight = 65"))
+    img = tracer.render(s, spp=1).image
+    assert (img[32, :, 0] == 1.0)[20:45].all() and (img[:, 32, 0] == 1.0)[20:45].all()
+    assert img[32, 32, 0] == 1.0  # the ray through the fan's centre vertex
+    disk = np.hypot(*np.meshgrid(np.arange(65) - 32, np.arange(65) - 32)) < 20
+    assert (img[disk, 0] == 1.0).all()
+
+
+def test_degenerate_triangles_are_never_hit():
+    s = scenes.loads(scene_text("""
+        [[shapes]]
+        type = "mesh"
+        material = "white"
+        vertices = [[-1.0, -1.0, -3.0], [1.0, -1.0, -3.0], [0.0, 1.0, -3.0], [0.0, 0.0, -2.0], [0.0, 0.0, -2.0]]
+        faces = [[0, 1, 2], [3, 4, 3], [0, 3, 4]]
+    """, "eye = [0.0, 0.0, 0.0]\nlook_at = [0.0, 0.0, -1.0]\nfov_y = 50.0\nwidth = 32\nheight = 32"))
+    img = tracer.render(s, spp=1).image
+    assert np.isfinite(img).all() and set(np.unique(img[..., 0])) == {0.25, 1.0}
+
+
+@pytest.mark.parametrize("pattern", ["centers", "jittered"])
+def test_image_is_bit_identical_for_any_thread_count(pattern):
+    s = scenes.load(ROOT / "scenes/canonical/whitted_1980.toml")
+    base = tracer.render(s, spp=4, pattern=pattern, threads=1, seed=3)
+    for threads in (2, 3, 8):
+        other = tracer.render(s, spp=4, pattern=pattern, threads=threads, seed=3)
+        assert other.image.tobytes() == base.image.tobytes()
+        assert other.variance.tobytes() == base.variance.tobytes()
+        for k in base.aovs:
+            np.testing.assert_array_equal(other.aovs[k], base.aovs[k])
+
+
+def test_seeds_change_jittered_images_only():
+    s = scenes.load(ROOT / "scenes/canonical/glass_sphere.toml")
+    a, b = (tracer.render(s, spp=4, pattern="jittered", seed=k).image for k in (1, 2))
+    assert not np.array_equal(a, b)
+    c, d = (tracer.render(s, spp=4, pattern="centers", seed=k).image for k in (1, 2))
+    assert np.array_equal(c, d)
+
+
+def test_depth_limit_returns_black_and_aovs_and_stats():
+    s = scenes.load(ROOT / "scenes/canonical/facing_mirrors.toml")
+    deep = tracer.render(s)
+    shallow = tracer.render(s.with_overrides(max_depth=0))
+    mirror = deep.aovs["material"] == 2
+    inner = mirror.copy()  # pixels whose neighbours are mirror too: all their samples hit the mirror
+    inner[1:-1, 1:-1] &= mirror[:-2, 1:-1] & mirror[2:, 1:-1] & mirror[1:-1, :-2] & mirror[1:-1, 2:]
+    assert inner.sum() > 1000 and (shallow.image[inner] == 0).all()
+    assert deep.stats["reflection_rays"] > 0 and deep.stats["camera_rays"] == 256 * 192 * 4
+    assert deep.aovs["reflection"][inner].min() == 1.0
+    assert set(np.unique(deep.aovs["shape_id"])) <= set(range(-1, len(s.shapes)))
+    hs = tracer.render(scenes.load(ROOT / "scenes/canonical/hard_shadow.toml"))
+    assert (hs.aovs["occluded"] > 0).mean() > 0.01
+
+
+def test_variance_is_the_variance_of_the_pixel_mean():
+    s = scenes.load(ROOT / "scenes/canonical/glass_sphere.toml")
+    means = np.stack([tracer.render(s, spp=16, pattern="jittered", seed=k).image for k in range(40)])
+    r = tracer.render(s, spp=16, pattern="jittered", seed=99)
+    noisy = r.variance.max(-1) > 1e-5
+    ratio = np.median(means.var(0, ddof=1)[noisy] / r.variance[noisy])
+    assert 0.1 < ratio < 1.5  # stratification makes the iid estimate conservative, never far too small
+
+
+def test_bad_arguments_are_refused():
+    s = scenes.loads(analytic.closed_sphere())
+    with pytest.raises(ValueError, match="threads"):
+        tracer.render(s, threads=0)
+    with pytest.raises(scenes.SceneError, match="perfect square"):
+        tracer.render(s, spp=7)
+    with pytest.raises(TypeError, match="scenes.Scene"):
+        tracer.render("scene.toml")
+
+
+def run_cli(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "tracer", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+
+
+def test_cli_renders_exr_and_png(tmp_path):
+    from scenes.images import read_exr
+    exr, png = tmp_path / "o.exr", tmp_path / "o.png"
+    r = run_cli("render", ROOT / "scenes/canonical/hard_shadow.toml", "-o", exr, "--png", png, "--spp", 1)
+    assert r.returncode == 0, r.stderr
+    img = read_exr(exr)
+    direct = tracer.render(scenes.load(ROOT / "scenes/canonical/hard_shadow.toml"), spp=1).image
+    np.testing.assert_array_equal(img, direct)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    again = run_cli("render", ROOT / "scenes/canonical/hard_shadow.toml", "-o", exr)
+    assert again.returncode == 2 and "--force" in again.stderr  # nothing overwritten unasked
+
+
+def test_cli_bad_scene_gets_the_loaders_message(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(analytic.closed_sphere().replace("radius = 1.0", "radius = -1.0"))
+    r = run_cli("render", bad, "-o", tmp_path / "o.exr")
+    assert r.returncode == 2
+    assert "shapes[0].radius" in r.stderr and str(bad) in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o.exr").exists()
+    r = run_cli("render", tmp_path / "missing.toml", "-o", tmp_path / "o.exr")
+    assert r.returncode == 2 and "does not exist" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_core_releases_the_gil():
+    import threading
+    import time
+    s = scenes.load(ROOT / "scenes/canonical/mesh_knot.toml")
+    ticks = []
+    stop = threading.Event()
+
+    def ticker():
+        while not stop.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    th = threading.Thread(target=ticker)
+    th.start()
+    t0 = time.perf_counter()
+    core = tracer.prepare(s)
+    r = core.render(1, 64, True, np.zeros((2, 3)), 0, 1, *(np.zeros((192, 256, 3), np.float32) for _ in range(2)),
+                    *(np.zeros((192, 256), np.int32) for _ in range(2)),
+                    *(np.zeros((192, 256), np.float32) for _ in range(3)), tracer.render.__globals__["_core"].Control())
+    t1 = time.perf_counter()
+    stop.set()
+    th.join()
+    during = [t for t in ticks if t0 < t < t1]
+    assert r["seconds"] > 0.05 and len(during) > 10  # Python ran while the core rendered
