@@ -165,8 +165,8 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         n_ref = reference.converged_spp
         ref_var = reference.converged_variance
         # The reference knows each pixel's per-sample variance far better than a few candidate samples
-        # do: 16 samples can all miss a small bright sliver and report ~0 variance. Its variance at the
-        # candidate's spp is a floor for the candidate's own estimate (more conservative, never less).
+        # do: 16 samples can all miss a small bright sliver and report ~0 variance. Its i.i.d. variance at
+        # the candidate's spp is a floor for the candidate's own estimate (more conservative, never less).
         floor_var = reference.sample_variance / max(1, candidate.spp)
         if candidate.variance is not None:
             cand_var = np.maximum(candidate.variance, floor_var)

@@ -2,8 +2,11 @@
 
 - ``exact.exr``: the Whitted-like integrator on the scene's own deterministic sub-pixel centres (the
   tracer's points), RGB plus the region AOVs as extra channels.
-- ``converged.exr``: jittered, many samples, mean of independent passes, with ``var_R/G/B`` channels: the
-  per-sample variance estimated from the passes (variance of an N-sample mean is var / N).
+- ``converged.exr``: the mean of 64 independent jittered passes of 16 spp (1024 spp), with ``mvar_R/G/B``:
+  the variance of that mean (from the spread of the passes, 63 degrees of freedom), and ``var_R/G/B``:
+  the per-sample variance of plain independent sampling, from 64 one-sample passes. An N-sample estimate
+  by any sampler at least as good as independent sampling has a variance of at most var / N; stratified
+  passes cannot give that number (stratification helps more as spp grows).
 - ``meta.json``: scene digest, integrator/translator versions, Mitsuba and Dr.Jit versions, variant,
   spp, pattern, seeds, render time, and the sha256 of each image file. Written last.
 
@@ -33,8 +36,10 @@ from .render import render_whitted
 
 STORE = Path(__file__).resolve().parent / "images"
 TRANSLATOR_VERSION = 1  # bump when translate.py changes what Mitsuba renders
-CONVERGED_PASSES = 16
-CONVERGED_SPP_PER_PASS = 64
+STORE_FORMAT = 2  # bump when the files' layout or channels change
+CONVERGED_PASSES = 64
+CONVERGED_SPP_PER_PASS = 16
+IID_PASSES = 64
 KINDS = ("exact", "converged")
 
 
@@ -82,6 +87,8 @@ def status(scene: Scene, kinds=KINDS) -> Status:
             return Status(key, "missing", f"no {kind} reference")
         if _sha(f) != meta["images"][kind]["sha256"]:
             return Status(key, "stale", f"{kind}.exr does not match its record (interrupted or edited)")
+    if meta.get("store_format") != STORE_FORMAT:
+        return Status(key, "stale", f"stored in format {meta.get('store_format', 1)}, now {STORE_FORMAT}")
     if meta.get("scene_digest") != scene.digest:
         return Status(key, "stale", "the scene changed since the reference was made")
     if meta.get("integrator_version") != integrator.VERSION or meta.get("translator_version") != TRANSLATOR_VERSION:
@@ -98,13 +105,9 @@ class Reference:
     exact: np.ndarray | None = None
     aovs: dict | None = None
     converged: np.ndarray | None = None
-    sample_variance: np.ndarray | None = None  # per-sample variance (H x W x 3)
+    converged_variance: np.ndarray | None = None  # variance of the stored converged mean (H x W x 3)
+    sample_variance: np.ndarray | None = None  # per-sample variance of independent sampling (H x W x 3)
     converged_spp: int = 0
-
-    @property
-    def converged_variance(self) -> np.ndarray:
-        """Variance of the stored converged mean."""
-        return self.sample_variance / self.converged_spp
 
 
 class MissingReference(LookupError):
@@ -125,6 +128,7 @@ def load(scene: Scene, kinds=KINDS) -> Reference:
     if "converged" in kinds:
         ref.converged = read_exr(d / "converged.exr")
         ref.sample_variance = np.stack([read_exr(d / "converged.exr", f"var_{c}") for c in "RGB"], axis=-1)
+        ref.converged_variance = np.stack([read_exr(d / "converged.exr", f"mvar_{c}") for c in "RGB"], axis=-1)
         ref.converged_spp = meta["images"]["converged"]["spp"]
     return ref
 
@@ -140,21 +144,32 @@ def _versions() -> dict:
 
 
 def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CONVERGED_SPP_PER_PASS,
-                     seed0: int = 1000, progress=None) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Mean of independent jittered passes and the per-sample variance estimated from them."""
+                     iid_passes: int = IID_PASSES, seed0: int = 1000, progress=None):
+    """Mean of independent jittered passes, the variance of that mean, and the i.i.d. per-sample variance."""
     means, seconds = [], 0.0
+    total = passes + iid_passes
     for p in range(passes):
         r = render_whitted(scene, spp=spp, pattern="jittered", seed=seed0 + p)
         means.append(r.image.astype(np.float64))
         seconds += r.seconds
         if progress:
-            progress(p + 1, passes)
+            progress(p + 1, total)
+    singles = []
+    for q in range(iid_passes):  # one independent sample per pixel per pass
+        r = render_whitted(scene, spp=1, pattern="jittered", seed=seed0 + passes + q)
+        singles.append(r.image.astype(np.float64))
+        seconds += r.seconds
+        if progress:
+            progress(passes + q + 1, total)
     stack = np.stack(means)
     mean = stack.mean(0)
-    sample_var = stack.var(0, ddof=1) * spp  # Var(pass mean) = sigma^2 / spp
+    mean_var = stack.var(0, ddof=1) / passes
+    # 64 single samples can all miss a small bright feature; stratified 16-spp passes cannot have more
+    # variance than independent ones, so 16 x their spread bounds the i.i.d. variance from below too.
+    sample_var = np.maximum(np.stack(singles).var(0, ddof=1), stack.var(0, ddof=1) * spp)
     info = {"spp": passes * spp, "passes": passes, "spp_per_pass": spp, "pattern": "jittered",
-            "seeds": [seed0, seed0 + passes - 1], "seconds": seconds}
-    return mean.astype(np.float32), sample_var.astype(np.float32), info
+            "iid_passes": iid_passes, "seeds": [seed0, seed0 + total - 1], "seconds": seconds}
+    return mean.astype(np.float32), mean_var.astype(np.float32), sample_var.astype(np.float32), info
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -179,12 +194,14 @@ def update(scene: Scene, kinds=KINDS, progress=None) -> dict:
         images["exact"] = {"spp": r.spp, "pattern": r.pattern, "seed": r.seed, "seconds": r.seconds,
                            "aovs": list(r.aovs), "sha256": _sha(d / "exact.exr")}
     if "converged" in kinds:
-        mean, var, info = render_converged(scene, progress=progress)
-        write_exr(d / "converged.exr", mean, extra={f"var_{c}": var[..., i] for i, c in enumerate("RGB")})
+        mean, mean_var, var, info = render_converged(scene, progress=progress)
+        extra = {f"var_{c}": var[..., i] for i, c in enumerate("RGB")}
+        extra.update({f"mvar_{c}": mean_var[..., i] for i, c in enumerate("RGB")})
+        write_exr(d / "converged.exr", mean, extra=extra)
         images["converged"] = {**info, "sha256": _sha(d / "converged.exr")}
     meta = {"scene": str(Path(scene.path).resolve().relative_to(scenes.ROOT.parent))
             if Path(scene.path).resolve().is_relative_to(scenes.ROOT.parent) else str(scene.path),
-            "scene_digest": scene.digest, "integrator_version": integrator.VERSION,
+            "scene_digest": scene.digest, "store_format": STORE_FORMAT, "integrator_version": integrator.VERSION,
             "translator_version": TRANSLATOR_VERSION, **_versions(), "images": images,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "update_seconds": time.perf_counter() - t0}

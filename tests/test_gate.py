@@ -1,0 +1,200 @@
+"""The gate over every canonical scene, and the proof that it fails on wrong images.
+
+The tracer under test is the built-in one, or any program given with --tracer-cmd (see conftest.py).
+On failure the message names the scene, region, metric, value and threshold, and the artifacts
+(candidate, reference, difference and failing-pixel maps, EXR and PNG) are in out/gate/<scene>/<mode>/.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import scenes
+import tracer
+from reference import gate, store
+from scenes.images import srgb_encode
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "out" / "gate"
+CANONICAL = scenes.canonical()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def fresh_references(update_references):
+    if update_references:
+        from reference.__main__ import main
+        assert main(["update", *map(str, CANONICAL)]) == 0
+
+
+def load_reference(scene):
+    try:
+        return store.load(scene)
+    except store.MissingReference as exc:
+        pytest.fail(str(exc), pytrace=False)  # a missing baseline fails, never skips
+
+
+def builtin_candidate(scene, mode, *, seed=0, faults=0):
+    if mode == "exact":
+        r = tracer.render(scene, faults=faults)
+    else:
+        r = tracer.render(scene, spp=gate.thresholds(scene.name, mode)["spp"], pattern="jittered", seed=seed,
+                          faults=faults)
+    return gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs, r.stats["seconds"],
+                          r.stats["rays_per_second"])
+
+
+def check(scene, candidate, mode, artifacts=True):
+    ref = load_reference(scene)
+    v = gate.evaluate(scene, candidate, ref, mode=mode)
+    if not v.passed and artifacts:
+        v = gate.evaluate(scene, candidate, ref, mode=mode, artifacts_dir=OUT / scene.name / mode)
+    return v
+
+
+@pytest.mark.parametrize("mode", ["exact", "statistical"])
+@pytest.mark.parametrize("path", CANONICAL, ids=lambda p: p.stem)
+def test_gate(path, mode, external_tracer):
+    scene = scenes.load(path)
+    if external_tracer is not None:
+        if mode == "exact":
+            pytest.skip("an external tracer does not trace the reference's own sample points: "
+                        "it is gated in statistical mode only")
+        spp = external_tracer.spp or gate.thresholds(scene.name, mode)["spp"]
+        img = external_tracer.render(scene, OUT / scene.name / "external.exr", spp=spp)
+        cand = gate.Candidate(img, spp, "external", None, label="external")
+    else:
+        cand = builtin_candidate(scene, mode)
+    v = check(scene, cand, mode)
+    assert v.passed, v.message()
+
+
+def _with_glass_ior(scene, ior):
+    mats = {k: (dataclasses.replace(m, ior_inside=ior) if m.kind == "glass" else m) for k, m in scene.materials.items()}
+    return dataclasses.replace(scene, materials=mats)
+
+
+def _half_pixel_shift(scene):
+    c = scene.camera
+    eye, at = np.array(c.eye), np.array(c.look_at)
+    f = at - eye
+    dist = np.linalg.norm(f)
+    r = np.cross(f / dist, c.up)
+    r /= np.linalg.norm(r)
+    pixel = 2 * math.tan(math.radians(c.fov_y) / 2) / c.height * dist  # one pixel at the look-at distance
+    return dataclasses.replace(scene, camera=dataclasses.replace(c, look_at=tuple(at + r * 0.5 * pixel)))
+
+
+def _shift_region(cand, ref, region):
+    from reference.regions import regions
+    m = regions(ref.aovs)[region]
+    img = cand.image.copy()
+    img[m] = np.roll(cand.image, 1, axis=1)[m]
+    return dataclasses.replace(cand, image=img)
+
+
+def _srgb_twice(cand, ref):
+    once = srgb_encode(cand.image) / 255.0
+    twice = srgb_encode(once) / 255.0
+    return dataclasses.replace(cand, image=twice.astype(np.float32))
+
+
+# name, scene, how to make the wrong candidate, the region whose failure must be named
+FAULTS = [
+    ("ior_1.33_instead_of_1.5", "glass_sphere", lambda s, m, ref: builtin_candidate(_with_glass_ior(s, 1.33), m), "refraction"),
+    ("shadows_removed", "hard_shadow", lambda s, m, ref: builtin_candidate(s, m, faults=tracer.FAULTS["no_shadows"]), "shadow"),
+    ("shadows_removed_two_lights", "two_lights", lambda s, m, ref: builtin_candidate(s, m, faults=tracer.FAULTS["no_shadows"]), "shadow"),
+    ("reflection_shifted_one_pixel", "mirror_sphere", lambda s, m, ref: _shift_region(builtin_candidate(s, m), ref, "reflection"), "reflection"),
+    ("fresnel_constant", "glass_sphere", lambda s, m, ref: builtin_candidate(s, m, faults=tracer.FAULTS["constant_fresnel"]), "refraction"),
+    ("srgb_applied_twice", "directional_sun", lambda s, m, ref: _srgb_twice(builtin_candidate(s, m), ref), "lit_diffuse"),
+    # A camera shift moves everything: it must fail in several regions, whichever they are.
+    ("half_pixel_camera_shift", "whitted_1980", lambda s, m, ref: builtin_candidate(_half_pixel_shift(s), m), None),
+    ("max_depth_one_too_small", "facing_mirrors", lambda s, m, ref: builtin_candidate(s.with_overrides(max_depth=s.render.max_depth - 1), m), "reflection"),
+]
+
+
+@pytest.mark.parametrize("mode", ["exact", "statistical"])
+@pytest.mark.parametrize("name,scene_name,make,region", FAULTS, ids=[f[0] for f in FAULTS])
+def test_gate_fails_on_a_planted_fault_and_names_the_region(name, scene_name, make, region, mode):
+    scene = scenes.load(ROOT / f"scenes/canonical/{scene_name}.toml")
+    ref = load_reference(scene)
+    v = gate.evaluate(scene, make(scene, mode, ref), ref, mode=mode)
+    assert not v.passed, f"{name}: the gate passed a wrong image\n{v.message()}"
+    failed = {c.region for c in v.failures}
+    if region is None:
+        assert len(failed) >= 2, f"{name}: expected several regions to fail, got {sorted(failed)}\n{v.message()}"
+        region = sorted(failed)[0]
+    assert region in failed, f"{name}: expected the {region} region to fail, got {sorted(failed)}\n{v.message()}"
+    msg = v.message()
+    assert scene_name in msg and region in msg and "FAIL" in msg
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [11, 22, 33, 44, 55])
+@pytest.mark.parametrize("path", CANONICAL, ids=lambda p: p.stem)
+def test_no_false_alarms_in_statistical_mode(path, seed):
+    scene = scenes.load(path)
+    v = check(scene, builtin_candidate(scene, "statistical", seed=seed), "statistical", artifacts=False)
+    assert v.passed, v.message()
+
+
+def test_failure_writes_artifacts_and_a_useful_message(tmp_path):
+    scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
+    ref = load_reference(scene)
+    cand = builtin_candidate(scene, "exact", faults=tracer.FAULTS["no_shadows"])
+    v = gate.evaluate(scene, cand, ref, mode="exact", artifacts_dir=tmp_path)
+    for key in ("candidate_exr", "reference_exr", "diff_exr", "fail_exr", "candidate_png", "diff_png", "fail_png",
+                "flip_png", "regions_png"):
+        assert Path(v.artifacts[key]).stat().st_size > 0, key
+    msg = v.message()
+    assert "hard_shadow (exact): FAILED" in msg and "shadow: mismatch_fraction" in msg and str(tmp_path) in msg
+    d = v.to_dict()
+    import json
+    json.dumps(d)  # plain data
+    assert d["passed"] is False and d["worst"]["region"] == "shadow"
+
+
+def test_gate_refuses_a_nan_image():
+    scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
+    ref = load_reference(scene)
+    cand = builtin_candidate(scene, "exact")
+    cand.image[5, 7] = np.nan
+    from reference.metrics import MetricInputError
+    with pytest.raises(MetricInputError, match="hard_shadow tracer image has 1 non-finite pixels"):
+        gate.evaluate(scene, cand, ref, mode="exact")
+
+
+EXTERNAL_OK = f"{sys.executable} -m tracer render {{scene}} -o {{out}} --spp {{spp}} --pattern jittered --seed {{seed}} --force"
+EXTERNAL_WRONG = (f"{sys.executable} -c \"import sys, numpy as np; from scenes.images import read_exr, write_exr; "
+                  "import subprocess; subprocess.run([sys.executable, '-m', 'tracer', 'render', sys.argv[1], '-o', sys.argv[2], "
+                  "'--spp', '16', '--pattern', 'jittered', '--force'], check=True); "
+                  "write_exr(sys.argv[2], read_exr(sys.argv[2]) * 1.05)\" {scene} {out}")
+
+
+def test_an_external_tracer_can_be_gated(tmp_path):
+    from conftest import ExternalTracer
+    for cmd, should_pass in ((EXTERNAL_OK, True), (EXTERNAL_WRONG, False)):
+        scene = scenes.load(ROOT / "scenes/canonical/mirror_sphere.toml")
+        img = ExternalTracer(cmd, None).render(scene, tmp_path / "x.exr", spp=16)
+        v = gate.evaluate(scene, gate.Candidate(img, 16, "external", None, label="external"), load_reference(scene),
+                          mode="statistical")
+        assert v.passed == should_pass, v.message()
+
+
+@pytest.mark.slow
+def test_tracer_cmd_option_end_to_end():
+    """pytest --tracer-cmd runs the parametrized gate against another program."""
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_gate.py::test_gate",
+                        "-k", "glass_prism", "--tracer-cmd", EXTERNAL_OK],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:]
+    assert "1 passed, 1 skipped" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_gate.py::test_gate",
+                        "-k", "glass_prism and statistical", "--tracer-cmd", EXTERNAL_WRONG],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1 and "glass_prism (statistical): FAILED" in r.stdout
