@@ -1,0 +1,1 @@
+"""HTML error reports: ``python -m reports`` is the main job (see build.py and html.py)."""

@@ -1,0 +1,203 @@
+"""The main job: render every canonical scene with the tracer, check it against its reference with the
+gate's own ``evaluate``, and gather everything the report shows into one results record (JSON)."""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+import shutil
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import scenes
+from scenes.images import srgb_encode, write_png
+
+MARKER = ".whitted-report"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class ReportError(RuntimeError):
+    pass
+
+
+def prepare_folder(out: Path, force: bool = False) -> None:
+    """Empties ``out`` if it holds an earlier report; refuses a folder with anything else in it."""
+    if out.exists() and any(out.iterdir()) and not (out / MARKER).exists() and not force:
+        raise ReportError(f"{out} is not empty and holds no earlier report: choose another --out "
+                          f"(or pass --force to replace its contents)")
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    (out / MARKER).write_text("made by python -m reports; replaced on every run\n")
+
+
+def git_commit() -> str | None:
+    try:
+        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return (r.stdout.strip() + ("+dirty" if dirty else "")) if r.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def machine() -> dict:
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "system": platform.platform(), "python": platform.python_version()}
+
+
+def versions() -> dict:
+    import drjit
+    import mitsuba
+
+    from reference import integrator, store
+    from reference.variant import choose
+    c = choose()
+    return {"mitsuba": mitsuba.__version__, "drjit": drjit.__version__, "variant": c.variant,
+            "variant_reason": c.reason, "integrator_version": integrator.VERSION,
+            "translator_version": store.TRANSLATOR_VERSION, "numpy": np.__version__}
+
+
+@dataclass
+class Options:
+    out: Path
+    update_references: bool = False
+    path_spp: int = 64
+    threads: int | None = None
+    candidate_fn: object = None  # (scene, mode) -> gate.Candidate; the built-in tracer when None
+
+
+def builtin_candidate(scene, mode: str, threads=None, progress=None):
+    import tracer
+    from reference import gate
+    if mode == "exact":
+        r = tracer.render(scene, threads=threads, progress=progress)
+    else:
+        spp = gate.thresholds(scene.name, mode)["spp"]
+        r = tracer.render(scene, spp=spp, pattern="jittered", seed=0, threads=threads, progress=progress)
+    return gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs, r.stats["seconds"],
+                          r.stats["rays_per_second"]), r.stats
+
+
+def _path_comparison(scene, whitted: np.ndarray, masks: dict, folder: Path, spp: int) -> dict:
+    from reference.render import render_path
+    p = render_path(scene, spp=spp)
+    write_png(folder / "path.png", srgb_encode(p.image))
+    gap = p.image.astype(np.float64) - whitted
+    scale = 4
+    pos, neg = np.clip(gap, 0, None).mean(-1), np.clip(-gap, 0, None).mean(-1)
+    vis = np.stack([neg, np.zeros_like(pos), pos], -1) * scale  # blue: path brighter, red: Whitted brighter
+    write_png(folder / "path_gap.png", srgb_encode(vis))
+    info = {"spp": spp, "seconds": p.seconds, "max_depth": scene.render.max_depth + 2, "gap_scale": scale,
+            "regions": {}}
+    for name in ("image", "lit_diffuse", "shadow", "reflection", "refraction"):
+        m = masks.get(name)
+        if m is not None and m.any():
+            w, q = whitted[m].mean(), p.image[m].mean()
+            info["regions"][name] = {"whitted": float(w), "path": float(q),
+                                     "relative_gap": float((q - w) / w) if w > 0 else None}
+    return info
+
+
+def _mitsuba_timing(scene) -> dict:
+    """Mitsuba's Whitted-like integrator on the exact configuration: first call (with JIT) and warm."""
+    from reference.render import render_whitted
+    first = render_whitted(scene)
+    warm = render_whitted(scene)
+    return {"first_seconds": first.seconds, "seconds": warm.seconds, "variant": warm.variant,
+            "samples_per_second": scene.camera.width * scene.camera.height * warm.spp / warm.seconds}
+
+
+def run_scene(path: Path, opts: Options, bar=None) -> dict:
+    from reference import gate, regions, store
+    entry: dict = {"path": str(path.relative_to(ROOT)) if path.resolve().is_relative_to(ROOT) else str(path),
+                   "name": path.stem, "passed": False, "errors": [], "verdicts": {}}
+    try:
+        scene = scenes.load(path)
+    except scenes.SceneError as exc:
+        entry["errors"].append(str(exc))
+        return entry
+    entry.update(description=scene.description, source=scene.source_text,
+                 resolution=[scene.camera.width, scene.camera.height], max_depth=scene.render.max_depth)
+    st = store.status(scene)
+    if st.state == "missing" or (st.state == "stale" and opts.update_references):
+        store.update(scene)
+    elif st.state == "stale":
+        entry["errors"].append(f"reference is stale ({st.why}): run python -m reference update {entry['path']}")
+        return entry
+    ref = store.load(scene)
+    entry["reference"] = {k: ref.meta.get(k) for k in ("mitsuba", "drjit", "variant", "created")}
+    entry["reference"]["exact_spp"] = ref.meta["images"]["exact"]["spp"]
+    entry["reference"]["converged_spp"] = ref.meta["images"]["converged"]["spp"]
+    folder = opts.out / "scenes" / scene.name
+    passed = True
+    for mode in ("exact", "statistical"):
+        if opts.candidate_fn is not None:
+            cand, stats = opts.candidate_fn(scene, mode), {}
+        else:
+            def progress(done, total):
+                if bar is not None:
+                    bar.set_postfix_str(f"{scene.name} {mode} {100 * done // max(total, 1)}%")
+            cand, stats = builtin_candidate(scene, mode, opts.threads, progress)
+        v = gate.evaluate(scene, cand, ref, mode=mode, artifacts_dir=folder / mode)
+        d = v.to_dict()
+        d["artifacts"] = {k: os.path.relpath(p, opts.out) for k, p in v.artifacts.items()}
+        d["render_stats"] = stats
+        entry["verdicts"][mode] = d
+        passed &= v.passed
+    masks = regions.regions(ref.aovs, len(scene.lights))
+    try:
+        entry["mitsuba"] = _mitsuba_timing(scene)
+        if opts.path_spp:
+            pt = _path_comparison(scene, ref.exact, masks, folder, opts.path_spp)
+            pt["png"] = os.path.relpath(folder / "path.png", opts.out)
+            pt["gap_png"] = os.path.relpath(folder / "path_gap.png", opts.out)
+            entry["path_traced"] = pt
+    except Exception as exc:  # information only: never hides the gate's verdict
+        entry["errors"].append(f"Mitsuba comparison failed: {exc}")
+    exact_stats = entry["verdicts"]["exact"]["render_stats"]
+    entry["tracer"] = {"seconds": exact_stats.get("seconds"), "rays_per_second": exact_stats.get("rays_per_second"),
+                       "threads": exact_stats.get("threads"), "rays": exact_stats.get("rays")}
+    entry["passed"] = passed
+    worst = [entry["verdicts"][m]["worst"] for m in ("exact", "statistical") if not entry["verdicts"][m]["passed"]]
+    entry["worst"] = worst[0] if worst else entry["verdicts"]["exact"]["worst"]
+    return entry
+
+
+def load_optional(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def run(paths: list[Path], opts: Options) -> dict:
+    from tqdm import tqdm
+    prepare_folder(opts.out)
+    t0 = time.perf_counter()
+    results = {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+               "git_commit": git_commit(), "machine": machine(), "versions": versions(), "scenes": []}
+    bar = tqdm(paths, desc="scenes", unit="scene", disable=None)
+    for p in bar:
+        bar.set_postfix_str(p.stem)
+        results["scenes"].append(run_scene(Path(p), opts, bar))
+    bar.close()
+    results["seconds"] = time.perf_counter() - t0
+    results["summary"] = {"scenes": len(results["scenes"]), "passed": sum(s["passed"] for s in results["scenes"]),
+                          "failed": sum(not s["passed"] for s in results["scenes"])}
+    results["bench"] = load_optional(ROOT / "out" / "bench" / "bench.json")
+    results["stability"] = load_optional(ROOT / "out" / "stability" / "stability.json")
+    (opts.out / "results.json").write_text(json.dumps(results, indent=2))
+    return results

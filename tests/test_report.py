@@ -1,0 +1,126 @@
+"""The HTML report, built from real verdicts and driven in Debian's headless Chromium through Playwright."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+import scenes
+import tracer
+from reference import gate, store
+
+ROOT = Path(__file__).resolve().parents[1]
+SHOTS = ROOT / "out" / "screenshots"
+CHROMIUM = "/usr/bin/chromium"
+INJECTED = '<script>window.__injected = 1</script><img src=x onerror="window.__injected = 2">'
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    """A report of three scenes: one failing (shadows planted out), one passing, one whose description
+    tries to inject markup."""
+    from reports import build, html
+    tmp = tmp_path_factory.mktemp("report")
+    images = tmp / "images"
+    for name in ("hard_shadow", "mirror_sphere"):
+        shutil.copytree(ROOT / f"reference/images/canonical/{name}", images / f"canonical/{name}")
+    evil = tmp / "scenes" / "injected.toml"
+    evil.parent.mkdir()
+    text = (ROOT / "scenes/canonical/mirror_sphere.toml").read_text()
+    evil.write_text(text.replace('description = "A mirror sphere over a checkerboard: reflection only"',
+                                 f"description = '{INJECTED}'"))
+    shutil.copytree(ROOT / "reference/images/canonical/mirror_sphere", images / "other/injected")
+
+    def candidate(scene, mode):
+        faults = tracer.FAULTS["no_shadows"] if scene.name == "hard_shadow" else 0
+        if mode == "exact":
+            r = tracer.render(scene, faults=faults)
+        else:
+            r = tracer.render(scene, spp=16, pattern="jittered", faults=faults)
+        return gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs, r.stats["seconds"], r.stats["rays_per_second"])
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(store, "STORE", images)
+    try:
+        out = tmp / "out"
+        paths = [ROOT / "scenes/canonical/hard_shadow.toml", ROOT / "scenes/canonical/mirror_sphere.toml", evil]
+        results = build.run(paths, build.Options(out=out, path_spp=4, candidate_fn=candidate))
+        index = html.write(results, out)
+    finally:
+        mp.undo()
+    return index, results
+
+
+def test_results_json_is_the_data_behind_the_page(report):
+    index, results = report
+    data = json.loads((index.parent / "results.json").read_text())
+    assert data["summary"] == {"scenes": 3, "passed": 2, "failed": 1}
+    failing = [s for s in data["scenes"] if not s["passed"]]
+    assert [s["name"] for s in failing] == ["hard_shadow"]
+    assert failing[0]["worst"]["region"] == "shadow"
+    html = index.read_text()
+    assert "http://" not in html.replace('xmlns="http://www.w3.org/2000/svg"', "") and "https://" not in html
+    assert INJECTED not in html and "&lt;script&gt;" in html
+
+
+def test_refuses_to_replace_a_folder_it_did_not_make(tmp_path):
+    from reports.build import ReportError, prepare_folder
+    (tmp_path / "thesis.tex").write_text("precious")
+    with pytest.raises(ReportError, match="not empty"):
+        prepare_folder(tmp_path)
+    assert (tmp_path / "thesis.tex").read_text() == "precious"
+
+
+@pytest.mark.browser
+def test_report_in_a_real_browser(report):
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium (.ci/run does)")
+    from playwright.sync_api import sync_playwright
+    index, results = report
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    pages = [index] + sorted((index.parent / "scenes").glob("*.html"))
+    assert len(pages) == 4
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"])
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        errors = []
+        page.on("console", lambda m: errors.append(f"{page.url}: {m.text}") if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(f"{page.url}: {e}"))
+        requests = []
+        page.on("request", lambda r: requests.append(r.url))
+        for url in pages:
+            page.goto(url.as_uri())
+            page.wait_for_load_state("load")
+            broken = page.evaluate("Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.src)")
+            assert broken == [], f"{url.name}: images that did not decode: {broken}"
+            assert page.evaluate("document.images.length") >= (3 if url == index else 6)
+            assert page.evaluate("window.__injected === undefined"), "markup from a scene file ran"
+        assert not [r for r in requests if not r.startswith("file://")], "the report reached for the network"
+
+        page.goto(index.as_uri())
+        rows = page.locator("#scenes tr.scene")
+        assert rows.count() == 3
+        assert rows.first.get_attribute("data-status") == "fail"  # failures first
+        page.screenshot(path=str(SHOTS / "index.png"), full_page=True)
+        page.click("#filter-failures")
+        assert page.locator("#scenes tr.scene:visible").count() == 1
+        assert page.inner_text("#shown") == "showing 1 of 3"
+        page.click("#filter-all")
+        assert page.locator("#scenes tr.scene:visible").count() == 3
+
+        page.goto((index.parent / "scenes" / "hard_shadow.html").as_uri())
+        img = page.locator("#cand-exact")
+        assert img.get_attribute("src").endswith("candidate.png")
+        page.click("button[data-target=cand-exact]")
+        assert img.get_attribute("src").endswith("reference.png")
+        assert page.inner_text("#cap-cand-exact").startswith("reference")
+        page.mouse.move(0, 0)
+        page.click("button[data-target=cand-exact]")
+        assert img.get_attribute("src").endswith("candidate.png")
+        assert "shadow: mismatch_fraction" in page.inner_text("body")
+        page.screenshot(path=str(SHOTS / "scene_failing.png"), full_page=True)
+        browser.close()
+    assert errors == []
