@@ -23,12 +23,15 @@ find_package(Threads REQUIRED)
 nanobind_add_module(_core NB_STATIC
   tracer/src/bindings.cpp
   tracer/src/render.cpp
-  tracer/src/bvh.cpp)
+  tracer/src/bvh.cpp
+  tracer/src/packet.cpp)
 target_link_libraries(_core PRIVATE Threads::Threads)
 # No -ffast-math: the core relies on IEEE NaN/Inf semantics to keep them out of the image.
-target_compile_options(_core PRIVATE -O3 -Wall -Wextra)
+# -fno-math-errno lets sqrt vectorise in the packet loops; IEEE semantics are otherwise kept.
+target_compile_options(_core PRIVATE -O3 -fno-math-errno -Wall -Wextra)
 if(TRACER_NATIVE)
-  target_compile_options(_core PRIVATE -march=native)
+  # Zen 4 and other AVX-512 chips: 512-bit vectors hold a whole packet of 8 doubles.
+  target_compile_options(_core PRIVATE -march=native -mprefer-vector-width=512)
 endif()
 
 install(TARGETS _core LIBRARY DESTINATION tracer)

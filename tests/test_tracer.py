@@ -223,6 +223,7 @@ def test_depth_limit_returns_black_and_aovs_and_stats():
     mirror = deep.aovs["material"] == 2
     inner = mirror.copy()  # pixels whose neighbours are mirror too: all their samples hit the mirror
     inner[1:-1, 1:-1] &= mirror[:-2, 1:-1] & mirror[2:, 1:-1] & mirror[1:-1, :-2] & mirror[1:-1, 2:]
+    inner[0], inner[-1], inner[:, 0], inner[:, -1] = False, False, False, False
     assert inner.sum() > 1000 and (shallow.image[inner] == 0).all()
     assert deep.stats["reflection_rays"] > 0 and deep.stats["camera_rays"] == 256 * 192 * 4
     assert deep.aovs["reflection"][inner].min() == 1.0

@@ -8,8 +8,8 @@
 namespace wt {
 
 struct Vec3 {
-    double x = 0, y = 0, z = 0;
-    Vec3() = default;
+    double x, y, z;  // left uninitialised by default: ray queues are resized every batch, and zero-filling
+    Vec3() = default;  // them showed up in profiles. Write Vec3{0, 0, 0} where zero is meant.
     constexpr Vec3(double a, double b, double c) : x(a), y(b), z(c) {}
     double operator[](int i) const { return i == 0 ? x : (i == 1 ? y : z); }
     Vec3 operator+(const Vec3& o) const { return {x + o.x, y + o.y, z + o.z}; }
