@@ -8,7 +8,7 @@ SOURCES := pyproject.toml CMakeLists.txt $(wildcard tracer/src/*.cpp tracer/src/
 # Mitsuba's llvm variant needs LLVM >= 16; reference/variant.py also searches for it on its own.
 export DRJIT_LIBLLVM_PATH ?= $(firstword $(wildcard /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 /usr/lib/x86_64-linux-gnu/libLLVM-1[6-9].so /usr/lib/llvm-1[6-9]/lib/libLLVM.so))
 
-.PHONY: report test test-fast bench references clean
+.PHONY: report test test-fast bench stability references clean
 
 $(STAMP): $(SOURCES)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,10 @@ test-fast: $(STAMP)
 ## Speed against accuracy, tracer and Mitsuba side by side (writes out/bench/)
 bench: $(STAMP)
 	$(PY) -m reports.bench
+
+## Stress scenes and sweeps where methods break down (writes out/stability/)
+stability: $(STAMP)
+	$(PY) -m reports.stability
 
 ## Regenerate missing or stale stored references
 references: $(STAMP)

@@ -125,6 +125,12 @@ def thresholds(scene_name: str, mode: str, path: Path = GATE_FILE) -> dict:
     return t
 
 
+def expected_difference(scene_name: str, path: Path = GATE_FILE) -> str | None:
+    """The documented reason a scene is expected to fail its gate (a known limit of one renderer), if any."""
+    data = tomllib.loads(Path(path).read_text())
+    return data.get("scene", {}).get(scene_name, {}).get("expected_difference")
+
+
 def _metrics(ref, img, mask, flip_map) -> dict:
     out = {}
     for name in REPORTED:

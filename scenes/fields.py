@@ -21,6 +21,7 @@ MAX_SHAPES = 100_000
 MAX_TRIANGLES = 5_000_000
 MAX_MESH_BYTES = 512 << 20
 MAX_COORD = 1e9                # |coordinate| anywhere in a scene
+MAX_RADIOMETRIC = 1e30         # intensities, irradiances, radiances (scaled scenes need large ones)
 
 
 @dataclass(frozen=True)

@@ -92,7 +92,7 @@ def _bounds(ctx: _Ctx, key: str, x: float, f: FD.F, what: str = "") -> bool:
     return True
 
 
-def _number(ctx: _Ctx, key: str, x: Any, what: str = "") -> float | None:
+def _number(ctx: _Ctx, key: str, x: Any, what: str = "", limit: float = FD.MAX_COORD) -> float | None:
     if not _is_num(x):
         ctx.error(key, f"{what}must be a number, not {_typename(x)}")
         return None
@@ -100,18 +100,18 @@ def _number(ctx: _Ctx, key: str, x: Any, what: str = "") -> float | None:
     if not math.isfinite(x):
         ctx.error(key, f"{what}must be finite (got {x})")
         return None
-    if abs(x) > FD.MAX_COORD:
-        ctx.error(key, f"{what}must be within +-{FD.MAX_COORD:g} (got {x:g})")
+    if abs(x) > limit:
+        ctx.error(key, f"{what}must be within +-{limit:g} (got {x:g})")
         return None
     return x
 
 
-def _vector(ctx: _Ctx, key: str, x: Any, n: int) -> list[float] | None:
+def _vector(ctx: _Ctx, key: str, x: Any, n: int, limit: float = FD.MAX_COORD) -> list[float] | None:
     if not isinstance(x, list) or len(x) != n:
         ctx.error(key, f"must be an array of {n} numbers, not {_typename(x)}"
                   + (f" of length {len(x)}" if isinstance(x, list) else ""))
         return None
-    out = [_number(ctx, key, c, f"component {i} ") for i, c in enumerate(x)]
+    out = [_number(ctx, key, c, f"component {i} ", limit) for i, c in enumerate(x)]
     return None if any(c is None for c in out) else out
 
 
@@ -137,7 +137,7 @@ def _value(ctx: _Ctx, key: str, x: Any, f: FD.F) -> Any:
             return None
         return x
     if k in ("vec3", "rgb", "size2"):
-        v = _vector(ctx, key, x, 2 if k == "size2" else 3)
+        v = _vector(ctx, key, x, 2 if k == "size2" else 3, FD.MAX_RADIOMETRIC if k == "rgb" else FD.MAX_COORD)
         if v is None:
             return None
         if k != "vec3" and not all(_bounds(ctx, key, c, f, f"component {i} ") for i, c in enumerate(v)):

@@ -1,0 +1,359 @@
+"""``python -m reports.bench``: speed against accuracy, tracer and Mitsuba side by side in one run.
+
+Three parts, all medians of several runs (these machines are noisy; compare ratios taken in one run):
+1. equal spp: every canonical scene at 512 x 512 and 16 jittered spp, tracer on 1 and 2 threads, Mitsuba's
+   Whitted-like integrator on the same threads (its first, kernel-compiling call reported apart);
+2. error against time: each canonical scene at its own size, 1 to 256 jittered spp, error against the
+   stored converged reference (relative MSE and FLIP, whole image and per region), with the
+   time-to-equal-error ratio; Mitsuba's scalar_rgb as a second row with --scalar;
+3. scaling: render time against triangle count (1e2 to 1e6) and sphere count (1 to 1e4), and threads.
+
+Results go to out/bench/bench.json (with the machine, versions and settings); ``make report`` charts them.
+Targets are printed as measured ratios, never asserted.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime as _dt
+import json
+import math
+import statistics
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "out" / "bench"
+
+
+def median_time(fn, repeats: int) -> tuple[float, object]:
+    times, last = [], None
+    for _ in range(repeats):
+        t, last = fn()
+        times.append(t)
+    return statistics.median(times), last
+
+
+def resized(scene, w, h):
+    return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=w, height=h))
+
+
+def tracer_run(scene, spp, threads, core, seed=0, pattern="jittered"):
+    import tracer
+    r = tracer.render(scene, spp=spp, pattern=pattern, threads=threads, seed=seed, core=core)
+    return r.stats["seconds"], r
+
+
+def mitsuba_run(scene, spp, seed=0, pattern="jittered"):
+    from reference.render import render_whitted
+    r = render_whitted(scene, spp=spp, pattern=pattern, seed=seed)
+    return r.seconds, r
+
+
+def set_mi_threads(n):
+    import drjit as dr
+    dr.set_thread_count(n)
+
+
+def part_equal_spp(paths, args) -> list[dict]:
+    import scenes
+    import tracer
+    rows = []
+    print(f"\n== Equal spp: {args.size} x {args.size}, {args.spp} jittered spp, median of {args.repeats} ==")
+    print(f"{'scene':16s} {'thr':>3s} {'tracer s':>9s} {'Mrays/s':>8s} {'camera':>7s} {'shadow':>7s} {'refl':>6s} "
+          f"{'refr':>6s} {'Mitsuba s':>9s} {'1st call':>8s} {'speed-up':>8s}")
+    for p in paths:
+        s = resized(scenes.load(p), args.size, args.size)
+        core = tracer.prepare(s)
+        for threads in (1, 2):
+            t, r = median_time(lambda: tracer_run(s, args.spp, threads, core), args.repeats)
+            set_mi_threads(threads)
+            first, _ = mitsuba_run(s, args.spp, seed=99)
+            m, _ = median_time(lambda: mitsuba_run(s, args.spp), args.repeats)
+            st = r.stats
+            row = {"scene": s.name, "threads": threads, "tracer_seconds": t, "mitsuba_seconds": m,
+                   "mitsuba_first_call_seconds": first, "speedup": m / t, "rays_per_second": st["rays"] / t,
+                   "rays": {k: st[f"{k}_rays"] for k in ("camera", "shadow", "reflection", "refraction")},
+                   "bvh_seconds": st["bvh_seconds"]}
+            rows.append(row)
+            rk = {k: v / t / 1e6 for k, v in row["rays"].items()}
+            print(f"{s.name:16s} {threads:3d} {t:9.3f} {row['rays_per_second'] / 1e6:8.1f} {rk['camera']:7.1f} "
+                  f"{rk['shadow']:7.1f} {rk['reflection']:6.1f} {rk['refraction']:6.1f} {m:9.3f} {first:8.3f} "
+                  f"{row['speedup']:7.2f}x", flush=True)
+    set_mi_threads(2)
+    return rows
+
+
+def _errors(scene, img, ref) -> dict:
+    from reference import metrics as M
+    from reference.regions import regions
+    masks = regions(ref.aovs, len(scene.lights))
+    fm = M.flip_map(ref.converged, img)
+    out = {"relative_mse": M.relative_mse(ref.converged, img), "flip": float(fm.mean()), "regions": {}}
+    for name in ("reflection", "refraction", "shadow", "lit_diffuse"):
+        if masks[name].any():
+            out["regions"][name] = {"relative_mse": M.relative_mse(ref.converged, img, mask=masks[name]),
+                                    "flip": float(fm[masks[name]].mean())}
+    return out
+
+
+SCALAR_WORKER = textwrap.dedent("""
+    import json, os, sys, time
+    os.environ["WHITTED_MI_VARIANT"] = "scalar_rgb"
+    import numpy as np, scenes
+    from reference.render import render_whitted
+    s = scenes.load(sys.argv[1]); out = {}
+    for spp in map(int, sys.argv[3].split(",")):
+        r = render_whitted(s, spp=spp, pattern="jittered", seed=0)
+        np.save(f"{sys.argv[2]}_{spp}.npy", r.image); out[spp] = r.seconds
+    print(json.dumps(out))
+""")
+
+
+def part_error_time(paths, args) -> tuple[dict, list[dict]]:
+    import scenes
+    import tracer
+    from reference import store
+    data, table = {}, []
+    print(f"\n== Error against time: jittered spp {args.spps}, median of {args.repeats}, vs the converged reference ==")
+    for p in paths:
+        s = scenes.load(p)
+        ref = store.load(s, kinds=("exact", "converged"))
+        core = tracer.prepare(s)
+        series = {"tracer (2 threads)": [], "Mitsuba llvm": []}
+        mitsuba_run(s, 1, seed=99)  # compile the kernel once; reported in the equal-spp part
+        for spp in args.spps:
+            t, r = median_time(lambda: tracer_run(s, spp, 2, core, seed=spp), args.repeats)
+            series["tracer (2 threads)"].append({"spp": spp, "seconds": t, **_errors(s, r.image, ref)})
+            m, mr = median_time(lambda: mitsuba_run(s, spp, seed=spp), args.repeats)
+            series["Mitsuba llvm"].append({"spp": spp, "seconds": m, **_errors(s, mr.image, ref)})
+        if args.scalar:
+            tmp = OUT / f"scalar_{s.name}"
+            spps = [x for x in args.spps if x <= 4]
+            res = subprocess.run([sys.executable, "-c", SCALAR_WORKER, str(p), str(tmp), ",".join(map(str, spps))],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=1800)
+            if res.returncode == 0:
+                secs = json.loads(res.stdout.strip().splitlines()[-1])
+                series["Mitsuba scalar_rgb"] = [
+                    {"spp": spp, "seconds": secs[str(spp)], **_errors(s, np.load(f"{tmp}_{spp}.npy"), ref)}
+                    for spp in spps]
+                for spp in spps:
+                    Path(f"{tmp}_{spp}.npy").unlink()
+        tr, mi = series["tracer (2 threads)"], series["Mitsuba llvm"]
+        ratio = time_to_equal_error(tr, mi)
+        eq = next((a for a in tr if a["spp"] == 16), tr[-1]), next((b for b in mi if b["spp"] == 16), mi[-1])
+        table.append({"scene": s.name, "tracer_seconds": eq[0]["seconds"], "mitsuba_seconds": eq[1]["seconds"],
+                      "equal_spp_speedup": eq[1]["seconds"] / eq[0]["seconds"], "equal_error_ratio": ratio,
+                      "tracer_error_at_equal_time": _error_at_time(tr, eq[1]["seconds"]),
+                      "mitsuba_error_at_equal_time": eq[1]["relative_mse"]})
+        data[s.name] = {"series": series, "time_to_equal_error_ratio": ratio}
+        print(f"{s.name:16s} " + "  ".join(f"{a['spp']:>3d}spp t {a['seconds']:.3f}/{b['seconds']:.3f}s "
+                                             f"relMSE {a['relative_mse']:.2e}/{b['relative_mse']:.2e}"
+                                             for a, b in zip(tr, mi) if a["spp"] in (1, 16, 256)), flush=True)
+        print(f"{'':16s} time to equal error: Mitsuba / tracer = {ratio:.2f}x" if ratio else "", flush=True)
+    return data, table
+
+
+def _loglog_interp(rows, key_x, key_y, x):
+    pts = sorted((r[key_x], r[key_y]) for r in rows if r[key_x] > 0 and r[key_y] > 0)
+    if not pts:
+        return None
+    lx = [math.log(a) for a, _ in pts]
+    ly = [math.log(b) for _, b in pts]
+    v = math.log(x)
+    if v <= lx[0]:
+        i = 0
+    elif v >= lx[-1]:
+        i = len(lx) - 2
+    else:
+        i = max(j for j in range(len(lx) - 1) if lx[j] <= v)
+    if len(lx) < 2:
+        return math.exp(ly[0])
+    f = (v - lx[i]) / (lx[i + 1] - lx[i]) if lx[i + 1] != lx[i] else 0
+    return math.exp(ly[i] + f * (ly[i + 1] - ly[i]))
+
+
+def _error_at_time(rows, t):
+    return _loglog_interp(rows, "seconds", "relative_mse", t)
+
+
+def time_to_equal_error(tracer_rows, mitsuba_rows, at_spp: int = 64):
+    """Mitsuba's time over the tracer's time to reach the error Mitsuba has at ``at_spp`` (log-log)."""
+    target = next((r for r in mitsuba_rows if r["spp"] == at_spp), mitsuba_rows[-1])
+    # error falls as time grows: interpolate time as a function of error on the tracer's curve
+    t_tracer = _loglog_interp(tracer_rows, "relative_mse", "seconds", target["relative_mse"])
+    return target["seconds"] / t_tracer if t_tracer else None
+
+
+def knot_mesh(n_tris: int):
+    from scenes.procedural import torus_knot
+    seg = max(4, int(round(math.sqrt(n_tris / 2 * 6.25))))
+    sides = max(3, int(round(n_tris / 2 / seg)))
+    return torus_knot(segments=seg, sides=sides)
+
+
+def scaling_scene(kind: str, n: int):
+    """A scene with n triangles (a torus knot) or n spheres (a grid), diffuse, one light, 256 x 192."""
+    import scenes
+    head = textwrap.dedent("""
+        format = 1
+        [camera]
+        eye = [0.0, 1.2, 4.0]
+        look_at = [0.0, 0.0, 0.0]
+        fov_y = 40.0
+        width = 256
+        height = 192
+        [render]
+        max_depth = 1
+        spp = 4
+        [[lights]]
+        type = "point"
+        position = [2.0, 4.0, 3.0]
+        intensity = [30.0, 30.0, 30.0]
+        [materials.white]
+        type = "diffuse"
+        albedo = [0.8, 0.8, 0.8]
+    """)
+    if kind == "spheres":
+        k = max(1, int(math.ceil(n ** (1 / 3))))
+        r = 0.9 / k
+        body = []
+        count = 0
+        for i in range(k):
+            for j in range(k):
+                for l in range(k):
+                    if count == n:
+                        break
+                    c = [(-1 + (2 * i + 1) / k) * 1.2, (-1 + (2 * j + 1) / k) * 1.2, (-1 + (2 * l + 1) / k) * 1.2]
+                    body.append(f'[[shapes]]\ntype = "sphere"\nmaterial = "white"\ncenter = {c}\nradius = {r * 0.8}\n')
+                    count += 1
+        return scenes.loads(head + "\n".join(body), name=f"spheres_{n}")
+    v, f = knot_mesh(n)
+    s = scenes.loads(head + '[[shapes]]\ntype = "sphere"\nmaterial = "white"\ncenter = [0.0, 0.0, 0.0]\nradius = 0.01\n',
+                     name=f"triangles_{len(f)}")
+    from scenes.model import Mesh
+    v = v.copy()
+    f = f.astype(np.int32)
+    v.setflags(write=False)
+    f.setflags(write=False)
+    return dataclasses.replace(s, shapes=(Mesh(material="white", vertices=v, faces=f, source="generated"),))
+
+
+def part_scaling(args) -> dict:
+    import tracer
+    out = {"triangles": {"tracer (2 threads)": [], "tracer BVH build": [], "Mitsuba llvm": []},
+           "spheres": {"tracer (2 threads)": [], "Mitsuba llvm": []},
+           "threads": {"tracer": []}}
+    print(f"\n== Scaling: 256 x 192, 4 centred spp, median of {args.repeats} ==")
+    for kind, counts in (("triangles", args.tri_counts), ("spheres", args.sphere_counts)):
+        for n in counts:
+            s = scaling_scene(kind, n)
+            t0 = time.perf_counter()
+            core = tracer.prepare(s)
+            prep = time.perf_counter() - t0
+            t, r = median_time(lambda: tracer_run(s, 4, 2, core, pattern="centers"), args.repeats)
+            mitsuba_run(s, 4, pattern="centers")
+            m, _ = median_time(lambda: mitsuba_run(s, 4, pattern="centers"), args.repeats)
+            real_n = r.stats["primitives"]
+            out[kind]["tracer (2 threads)"].append({"n": real_n, "seconds": t, "rays_per_second": r.stats["rays"] / t,
+                                                    "prepare_seconds": prep})
+            out[kind]["Mitsuba llvm"].append({"n": real_n, "seconds": m})
+            if kind == "triangles":
+                out[kind]["tracer BVH build"].append({"n": real_n, "seconds": r.stats["bvh_seconds"]})
+            print(f"{kind:9s} {real_n:>8d}: tracer {t:.4f} s ({r.stats['rays'] / t / 1e6:.1f} Mrays/s, "
+                  f"BVH {r.stats['bvh_seconds']:.3f} s)  Mitsuba {m:.4f} s", flush=True)
+    s = scaling_scene("triangles", args.tri_counts[len(args.tri_counts) // 2])
+    core = tracer.prepare(s)
+    for threads in (1, 2):
+        t, r = median_time(lambda: tracer_run(s, 16, threads, core), args.repeats)
+        out["threads"]["tracer"].append({"n": threads, "seconds": t, "rays_per_second": r.stats["rays"] / t})
+        print(f"threads {threads}: {t:.4f} s, {r.stats['rays'] / t / 1e6:.1f} Mrays/s ({r.stats['primitives']} triangles)")
+    return out
+
+
+def targets(eq_rows, table, scaling) -> list[dict]:
+    out = []
+    two = [r for r in eq_rows if r["threads"] == 2]
+    spheres = [r for r in two if r["scene"] not in ("mesh_knot", "glass_prism")]
+    if spheres:
+        worst = min(spheres, key=lambda r: r["rays_per_second"])
+        out.append({"target": ">= 25 Mrays/s on two threads for sphere scenes", "measured":
+                    f"{worst['rays_per_second'] / 1e6:.1f} Mrays/s (slowest: {worst['scene']})",
+                    "met": worst["rays_per_second"] >= 25e6})
+    if two:
+        worst = min(two, key=lambda r: r["speedup"])
+        out.append({"target": ">= 2x Mitsuba llvm at equal spp on every canonical scene", "measured":
+                    f"worst {worst['speedup']:.2f}x ({worst['scene']}), median "
+                    f"{statistics.median(r['speedup'] for r in two):.2f}x", "met": worst["speedup"] >= 2})
+    if table:
+        ok = [r for r in table if r["tracer_error_at_equal_time"] is not None]
+        lower = sum(r["tracer_error_at_equal_time"] < r["mitsuba_error_at_equal_time"] for r in ok)
+        out.append({"target": "at equal time, the tracer's error is lower on every canonical scene",
+                    "measured": f"{lower} of {len(ok)} scenes", "met": lower == len(ok) and ok != []})
+    tri = scaling.get("triangles", {}).get("tracer (2 threads)", []) if scaling else []
+    if tri:
+        near = min(tri, key=lambda r: abs(math.log10(r["n"]) - 5))
+        out.append({"target": ">= 5 Mrays/s per thread on a 100k-triangle mesh", "measured":
+                    f"{near['rays_per_second'] / 2e6:.1f} Mrays/s per thread at {near['n']} triangles",
+                    "met": near["rays_per_second"] / 2 >= 5e6})
+        a = min(tri, key=lambda r: abs(math.log10(r["n"]) - 4))
+        b = min(tri, key=lambda r: abs(math.log10(r["n"]) - 6))
+        out.append({"target": "render time at most 2x from 1e4 to 1e6 triangles", "measured":
+                    f"{b['seconds'] / a['seconds']:.2f}x ({a['n']} -> {b['n']})", "met": b["seconds"] / a["seconds"] <= 2})
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m reports.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("scenes", nargs="*", help="scene files (default: every canonical scene)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--size", type=int, default=512, help="resolution of the equal-spp part")
+    ap.add_argument("--spp", type=int, default=16, help="spp of the equal-spp part")
+    ap.add_argument("--spps", type=lambda s: [int(x) for x in s.split(",")], default=[1, 4, 16, 64, 256])
+    ap.add_argument("--tri-counts", type=lambda s: [int(float(x)) for x in s.split(",")],
+                    default=[100, 1000, 10000, 100000, 1000000])
+    ap.add_argument("--sphere-counts", type=lambda s: [int(float(x)) for x in s.split(",")],
+                    default=[1, 10, 100, 1000, 10000])
+    ap.add_argument("--scalar", action="store_true", help="also time Mitsuba's scalar_rgb variant (slow)")
+    ap.add_argument("--skip", action="append", default=[], choices=("equal", "error", "scaling"))
+    ap.add_argument("--out", default=str(OUT / "bench.json"))
+    args = ap.parse_args(argv)
+
+    import scenes
+    from reports.build import machine, versions
+    paths = [Path(p) for p in args.scenes] or scenes.canonical()
+    OUT.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    eq = part_equal_spp(paths, args) if "equal" not in args.skip else []
+    err, table = part_error_time(paths, args) if "error" not in args.skip else ({}, [])
+    scaling = part_scaling(args) if "scaling" not in args.skip else {}
+    summary = {}
+    for label in ("tracer (2 threads)", "Mitsuba llvm"):
+        rows = []
+        for spp in args.spps:
+            pts = [next(r for r in d["series"][label] if r["spp"] == spp) for d in err.values()]
+            if pts:
+                rows.append({"spp": spp, "seconds": sum(p["seconds"] for p in pts),
+                             "relative_mse": math.exp(statistics.fmean(math.log(max(p["relative_mse"], 1e-12)) for p in pts))})
+        summary[label] = rows
+    result = {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "machine": machine(),
+              "versions": versions(), "settings": {k: v for k, v in vars(args).items() if k not in ("out",)},
+              "equal_spp": eq, "scenes": err, "table": table, "summary": summary if err else {},
+              "scaling": scaling, "seconds": time.perf_counter() - t0}
+    result["targets"] = targets(eq, table, scaling)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=2))
+    print("\n== Targets (measured, not asserted) ==")
+    for t in result["targets"]:
+        print(f"[{'met' if t['met'] else 'NOT MET'}] {t['target']}: {t['measured']}")
+    print(f"\nwrote {args.out} in {result['seconds']:.0f} s; `make report` charts it")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
