@@ -42,10 +42,18 @@ def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None 
                     variant=choose().variant, spp=spp, pattern=pattern, seed=seed)
 
 
-def render_path(scene: Scene, *, spp: int = 256, seed: int = 0, max_depth: int | None = None) -> MiRender:
-    """Mitsuba's path tracer on the same scene (background as a constant environment emitter)."""
+def render_path(scene: Scene, *, spp: int = 256, seed: int = 0, max_depth: int | None = None,
+                area_lights: bool = True) -> MiRender:
+    """Mitsuba's path tracer on the same scene: the background as a constant environment emitter and,
+    with ``area_lights``, each point light as a small sphere light (radius 1 % of the view distance) so
+    that caustics appear (a point light makes none in a path tracer)."""
     mi = mitsuba()
-    mi_scene = translate.load(scene, pattern="jittered", spp=spp, seed=seed, environment=True)
+    radius = None
+    if area_lights:
+        import numpy as np
+        radius = 0.01 * float(np.linalg.norm(np.subtract(scene.camera.look_at, scene.camera.eye)))
+    mi_scene = translate.load(scene, pattern="jittered", spp=spp, seed=seed, environment=True,
+                              area_light_radius=radius)
     depth = max_depth if max_depth is not None else scene.render.max_depth + 2  # Whitted depth k ~ path k + 2
     integ = mi.load_dict({"type": "path", "max_depth": int(depth), "hide_emitters": False})
     t0 = time.perf_counter()

@@ -95,12 +95,22 @@ def shape_name(i: int) -> str:
     return f"shape_{i:05d}"
 
 
-def scene_dict(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environment: bool = False) -> dict:
-    """The Mitsuba scene. ``environment`` adds the background as a constant emitter (for `path`)."""
+def scene_dict(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environment: bool = False,
+               area_light_radius: float | None = None) -> dict:
+    """The Mitsuba scene. ``environment`` adds the background as a constant emitter, and
+    ``area_light_radius`` turns each point light into a small sphere light of the same intensity
+    (radiance I / (pi r^2)): both only for Mitsuba's `path` comparison, where they make indirect light
+    and caustics visible. The Whitted reference never uses them."""
     mi = mitsuba()
     d: dict = {"type": "scene", "sensor": sensor_dict(scene, sampler_dict(pattern, spp, seed))}
     for i, light in enumerate(scene.lights):
-        if light.kind == "point":
+        if light.kind == "point" and area_light_radius:
+            r = float(area_light_radius)
+            radiance = [c / (math.pi * r * r) for c in light.intensity]
+            d[f"light_{i:03d}"] = {"type": "sphere", "center": list(light.position), "radius": r,
+                                   "emitter": {"type": "area", "radiance": _rgb(radiance)},
+                                   "bsdf": {"type": "diffuse", "reflectance": _rgb((0, 0, 0))}}
+        elif light.kind == "point":
             d[f"light_{i:03d}"] = {"type": "point", "position": list(light.position),
                                    "intensity": _rgb(light.intensity)}
         elif light.kind == "directional":
@@ -128,6 +138,8 @@ def scene_dict(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environme
     return d
 
 
-def load(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environment: bool = False):
+def load(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environment: bool = False,
+         area_light_radius: float | None = None):
     mi = mitsuba()
-    return mi.load_dict(scene_dict(scene, pattern=pattern, spp=spp, seed=seed, environment=environment))
+    return mi.load_dict(scene_dict(scene, pattern=pattern, spp=spp, seed=seed, environment=environment,
+                                   area_light_radius=area_light_radius))

@@ -303,3 +303,20 @@ def test_core_releases_the_gil():
     th.join()
     during = [t for t in ticks if t0 < t < t1]
     assert r["seconds"] > 0.05 and len(during) > 10  # Python ran while the core rendered
+
+
+def test_cli_ctrl_c_stops_cleanly_and_writes_nothing(tmp_path):
+    import signal
+    import time
+    out = tmp_path / "long.exr"
+    proc = subprocess.Popen([sys.executable, "-m", "tracer", "render", str(ROOT / "scenes/canonical/mesh_knot.toml"),
+                             "-o", str(out), "--spp", "4096", "--threads", "1"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(2.0)  # well inside a render of about a minute
+    proc.send_signal(signal.SIGINT)
+    t0 = time.perf_counter()
+    stdout, stderr = proc.communicate(timeout=60)
+    assert time.perf_counter() - t0 < 10, "the core did not stop at the next tile"
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    assert not out.exists()

@@ -1,5 +1,9 @@
 #include "packet.h"
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 namespace wt {
 namespace {
 
@@ -7,6 +11,26 @@ inline double mn(double a, double b) { return a < b ? a : b; }
 inline double mx(double a, double b) { return a > b ? a : b; }
 
 // Slab test of one box against every lane; returns a bit mask of lanes that may hit it before tmax.
+#if defined(__AVX512F__)
+// With AVX-512 the eight lanes are one register and the compare gives the mask directly (the portable
+// loop below spent a third of the time of mesh scenes turning booleans into bits).
+inline unsigned box_mask(const Aabb& bx, const Packet& p) {
+    auto axis = [](double lo_b, double hi_b, const double* o, const double* inv, __m512d& lo, __m512d& hi) {
+        __m512d oo = _mm512_load_pd(o), ii = _mm512_load_pd(inv);
+        __m512d t0 = _mm512_mul_pd(_mm512_sub_pd(_mm512_set1_pd(lo_b), oo), ii);
+        __m512d t1 = _mm512_mul_pd(_mm512_sub_pd(_mm512_set1_pd(hi_b), oo), ii);
+        lo = _mm512_max_pd(lo, _mm512_min_pd(t0, t1));
+        hi = _mm512_min_pd(hi, _mm512_max_pd(t0, t1));
+    };
+    __m512d lo = _mm512_setzero_pd();
+    __m512d hi = _mm512_set1_pd(std::numeric_limits<double>::infinity());
+    axis(bx.lo.x, bx.hi.x, p.ox, p.ix, lo, hi);
+    axis(bx.lo.y, bx.hi.y, p.oy, p.iy, lo, hi);
+    axis(bx.lo.z, bx.hi.z, p.oz, p.iz, lo, hi);
+    hi = _mm512_min_pd(_mm512_mul_pd(hi, _mm512_set1_pd(1 + 1e-12)), _mm512_load_pd(p.tmax));
+    return static_cast<unsigned>(_mm512_cmp_pd_mask(lo, hi, _CMP_LE_OQ));
+}
+#else
 inline unsigned box_mask(const Aabb& bx, const Packet& p) {
     alignas(64) double hit[kLanes];
     for (int k = 0; k < kLanes; ++k) {
@@ -24,6 +48,7 @@ inline unsigned box_mask(const Aabb& bx, const Packet& p) {
     for (int k = 0; k < kLanes; ++k) m |= static_cast<unsigned>(hit[k] != 0) << k;
     return m;
 }
+#endif
 
 // Each test writes t (or +inf for a miss) per lane; the caller keeps the nearer ones.
 inline void sphere_lanes(const Sphere& s, const Packet& p, double* t) {
