@@ -43,7 +43,7 @@ def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None 
 
 
 def render_path(scene: Scene, *, spp: int = 256, seed: int = 0, max_depth: int | None = None,
-                area_lights: bool = True) -> MiRender:
+                area_lights: bool = True, environment: bool = True) -> MiRender:
     """Mitsuba's path tracer on the same scene: the background as a constant environment emitter and,
     with ``area_lights``, each point light as a small sphere light (radius 1 % of the view distance) so
     that caustics appear (a point light makes none in a path tracer)."""
@@ -52,7 +52,7 @@ def render_path(scene: Scene, *, spp: int = 256, seed: int = 0, max_depth: int |
     if area_lights:
         import numpy as np
         radius = 0.01 * float(np.linalg.norm(np.subtract(scene.camera.look_at, scene.camera.eye)))
-    mi_scene = translate.load(scene, pattern="jittered", spp=spp, seed=seed, environment=True,
+    mi_scene = translate.load(scene, pattern="jittered", spp=spp, seed=seed, environment=environment,
                               area_light_radius=radius)
     depth = max_depth if max_depth is not None else scene.render.max_depth + 2  # Whitted depth k ~ path k + 2
     integ = mi.load_dict({"type": "path", "max_depth": int(depth), "hide_emitters": False})

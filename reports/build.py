@@ -92,22 +92,25 @@ def builtin_candidate(scene, mode: str, threads=None, progress=None):
 
 
 def _path_comparison(scene, whitted: np.ndarray, masks: dict, folder: Path, spp: int) -> dict:
+    """Mitsuba's path tracer twice: with the background as a light (full illumination) and with the
+    lights alone (where caustics under glass are not washed out by the sky)."""
     from reference.render import render_path
-    p = render_path(scene, spp=spp)
-    write_png(folder / "path.png", srgb_encode(p.image))
-    gap = p.image.astype(np.float64) - whitted
-    scale = 4
-    pos, neg = np.clip(gap, 0, None).mean(-1), np.clip(-gap, 0, None).mean(-1)
-    vis = np.stack([neg, np.zeros_like(pos), pos], -1) * scale  # blue: path brighter, red: Whitted brighter
-    write_png(folder / "path_gap.png", srgb_encode(vis))
-    info = {"spp": spp, "seconds": p.seconds, "max_depth": scene.render.max_depth + 2, "gap_scale": scale,
-            "regions": {}}
-    for name in ("image", "lit_diffuse", "shadow", "reflection", "refraction"):
-        m = masks.get(name)
-        if m is not None and m.any():
-            w, q = whitted[m].mean(), p.image[m].mean()
-            info["regions"][name] = {"whitted": float(w), "path": float(q),
-                                     "relative_gap": float((q - w) / w) if w > 0 else None}
+    info = {"spp": spp, "max_depth": scene.render.max_depth + 2, "gap_scale": 4, "variants": {}}
+    for key, env in (("full", True), ("lights", False)):
+        p = render_path(scene, spp=spp, environment=env)
+        write_png(folder / f"path_{key}.png", srgb_encode(p.image))
+        gap = p.image.astype(np.float64) - whitted
+        pos, neg = np.clip(gap, 0, None).mean(-1), np.clip(-gap, 0, None).mean(-1)
+        # blue where full light is brighter than Whitted, red where darker
+        write_png(folder / f"path_{key}_gap.png", srgb_encode(np.stack([neg, np.zeros_like(pos), pos], -1) * info["gap_scale"]))
+        regions = {}
+        for name in ("image", "lit_diffuse", "shadow", "reflection", "refraction"):
+            m = masks.get(name)
+            if m is not None and m.any():
+                w, q = whitted[m].mean(), p.image[m].mean()
+                regions[name] = {"whitted": float(w), "path": float(q),
+                                 "relative_gap": float((q - w) / w) if w > 0 else None}
+        info["variants"][key] = {"seconds": p.seconds, "regions": regions}
     return info
 
 
@@ -162,8 +165,9 @@ def run_scene(path: Path, opts: Options, bar=None) -> dict:
         entry["mitsuba"] = _mitsuba_timing(scene)
         if opts.path_spp:
             pt = _path_comparison(scene, ref.exact, masks, folder, opts.path_spp)
-            pt["png"] = os.path.relpath(folder / "path.png", opts.out)
-            pt["gap_png"] = os.path.relpath(folder / "path_gap.png", opts.out)
+            for key, v in pt["variants"].items():
+                v["png"] = os.path.relpath(folder / f"path_{key}.png", opts.out)
+                v["gap_png"] = os.path.relpath(folder / f"path_{key}_gap.png", opts.out)
             entry["path_traced"] = pt
     except Exception as exc:  # information only: never hides the gate's verdict
         entry["errors"].append(f"Mitsuba comparison failed: {exc}")

@@ -312,7 +312,8 @@ def test_cli_ctrl_c_stops_cleanly_and_writes_nothing(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "tracer", "render", str(ROOT / "scenes/canonical/mesh_knot.toml"),
                              "-o", str(out), "--spp", "4096", "--threads", "1"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.0)  # well inside a render of about a minute
+    assert "rendering" in proc.stderr.readline()  # the render has started (it takes about a minute)
+    time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     t0 = time.perf_counter()
     stdout, stderr = proc.communicate(timeout=60)

@@ -7,6 +7,14 @@ from pathlib import Path
 
 
 def main(argv=None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C before or after the render itself: nothing was written
+        print("interrupted: nothing written", file=sys.stderr)
+        return 130
+
+
+def _main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tracer", description="The Whitted tracer's command line.")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("render", help="render a scene to a linear EXR")
@@ -51,6 +59,8 @@ def main(argv=None) -> int:
     def progress(done, total):
         bar.update(done - bar.n)
 
+    print(f"{scene.name}: rendering {scene.camera.width}x{scene.camera.height} at {scene.render.spp} spp "
+          f"({scene.render.pattern})", file=sys.stderr, flush=True)
     try:
         result = render(scene, threads=args.threads, seed=args.seed, progress=progress)
     except KeyboardInterrupt:

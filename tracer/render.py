@@ -134,17 +134,19 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
         except BaseException as exc:  # surfaced in the calling thread
             result["error"] = exc
 
-    worker = threading.Thread(target=run, name="tracer-render", daemon=True)
-    worker.start()
+    # Not a daemon: a daemon thread still inside the core at interpreter exit is unwound by force and
+    # aborts the process. Whatever interrupts us (even inside start()), the core is cancelled and joined.
+    worker = threading.Thread(target=run, name="tracer-render")
     try:
+        worker.start()
         while worker.is_alive():
             worker.join(0.05)
             if progress is not None:
                 progress(control.pixels_done, w * h)
-    except KeyboardInterrupt:
-        control.cancel()
-        worker.join()
-        raise
+    finally:
+        if worker.is_alive():
+            control.cancel()
+            worker.join()
     if "error" in result:
         raise result["error"]
     stats = dict(result["stats"])
