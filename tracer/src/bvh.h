@@ -36,16 +36,13 @@ public:
     std::vector<Prim> prims;  // reordered by the build
     std::vector<BvhNode> nodes;
 
-    void build();
-    bool intersect(const Ray& ray, Interval iv, Hit& hit) const;
-    bool occluded(const Ray& ray, Interval iv) const;
+    void build();  // traversal is in packet.cpp: rays are always traced in packets
     Aabb bounds(const Prim& p) const;
     Vec3 normal(const Hit& h, const Vec3& p) const;  // unit geometric normal
 
 private:
     uint32_t build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, std::vector<Vec3>& cents,
                        uint32_t begin, uint32_t end, std::vector<Prim>& out);
-    bool hit_prim(const Prim& p, const Ray& ray, Interval iv, double& t, double& a, double& b) const;
 };
 
 }  // namespace wt

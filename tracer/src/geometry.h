@@ -1,4 +1,4 @@
-// Vectors, rays, intervals and the three primitive intersections. Plain C++, no Python.
+// Vectors, rays, boxes and the primitives. Plain C++, no Python.
 #pragma once
 #include <algorithm>
 #include <cmath>
@@ -28,12 +28,6 @@ inline Vec3 normalize(const Vec3& a) { return a * (1.0 / length(a)); }
 inline double max_abs(const Vec3& a) { return std::max({std::fabs(a.x), std::fabs(a.y), std::fabs(a.z)}); }
 inline Vec3 vmin(const Vec3& a, const Vec3& b) { return {std::min(a.x, b.x), std::min(a.y, b.y), std::min(a.z, b.z)}; }
 inline Vec3 vmax(const Vec3& a, const Vec3& b) { return {std::max(a.x, b.x), std::max(a.y, b.y), std::max(a.z, b.z)}; }
-
-// An open interval (lo, hi) of ray parameters: the smallpt/RTOW "interval" instead of tmin/tmax pairs.
-struct Interval {
-    double lo, hi;
-    bool contains(double t) const { return t > lo && t < hi; }
-};
 
 struct Ray {
     Vec3 o, d;  // d is unit length
@@ -66,57 +60,14 @@ struct Sphere { Vec3 c; double r; };
 struct Rect { Vec3 c, u, v, n; double hu, hv; };
 struct Triangle { Vec3 v0, e1, e2; };
 
-// Sphere: the discriminant is formed from the ray's closest approach (|f - (f.d)d|^2), which stays
-// accurate when the sphere is small and far away; the nearer root comes from the stable quadratic form.
-inline bool intersect(const Sphere& s, const Ray& ray, Interval iv, double& t_out) {
-    Vec3 f = ray.o - s.c;
-    double b = dot(f, ray.d);
-    Vec3 perp = f - ray.d * b;
-    double disc = s.r * s.r - dot(perp, perp);
-    if (disc < 0) return false;
-    double c = dot(f, f) - s.r * s.r;
-    double sq = std::sqrt(disc);
-    double q = b > 0 ? -b - sq : -b + sq;  // -b -/+ sq with matching sign: no cancellation
-    double t0 = q != 0 ? c / q : -b, t1 = q;
-    if (t0 > t1) std::swap(t0, t1);
-    if (iv.contains(t0)) { t_out = t0; return true; }
-    if (iv.contains(t1)) { t_out = t1; return true; }
-    return false;
-}
-
-// Rectangle: the implicit plane dot(n, p - c) = 0, then the extent test; a ray parallel to the plane misses.
-inline bool intersect(const Rect& r, const Ray& ray, Interval iv, double& t_out, double& a, double& b) {
-    double denom = dot(ray.d, r.n);
-    if (std::fabs(denom) < 1e-14) return false;
-    double t = dot(r.c - ray.o, r.n) / denom;
-    if (!iv.contains(t)) return false;
-    Vec3 p = ray.o + ray.d * t - r.c;
-    a = dot(p, r.u);
-    b = dot(p, r.v);
-    if (std::fabs(a) > r.hu || std::fabs(b) > r.hv) return false;
-    t_out = t;
-    return true;
-}
-
-// Triangle: Moller-Trumbore in double. Barycentrics get a tolerance of 1e-12 (far above double rounding,
-// far below any visible size) so that a ray through an edge shared by two triangles hits at least one of
-// them: no cracks. A zero-area triangle has det == 0 and is never hit.
+// Intersections live in packet.cpp (eight rays at a time). Their rules:
+// - sphere: the discriminant from the ray's closest approach, |f - (f.d) d|^2, which stays accurate for
+//   small, distant spheres; the nearer root from the stable quadratic form; a tangent ray (discriminant
+//   exactly 0) hits;
+// - rectangle: the implicit plane dot(n, p - c) = 0, then the extent; a ray parallel to it misses;
+// - triangle: Moller-Trumbore. Barycentrics get a slack of 1e-12 (far above double rounding, far below
+//   any visible size) so that a ray through an edge shared by two triangles hits at least one of them: no
+//   cracks. A zero-area triangle has det == 0 and is never hit.
 constexpr double kBarycentricSlack = 1e-12;
-inline bool intersect(const Triangle& tri, const Ray& ray, Interval iv, double& t_out) {
-    Vec3 pv = cross(ray.d, tri.e2);
-    double det = dot(tri.e1, pv);
-    if (det == 0 || !std::isfinite(det)) return false;
-    double inv = 1.0 / det;
-    Vec3 tv = ray.o - tri.v0;
-    double u = dot(tv, pv) * inv;
-    if (u < -kBarycentricSlack || u > 1 + kBarycentricSlack) return false;
-    Vec3 qv = cross(tv, tri.e1);
-    double v = dot(ray.d, qv) * inv;
-    if (v < -kBarycentricSlack || u + v > 1 + kBarycentricSlack) return false;
-    double t = dot(tri.e2, qv) * inv;
-    if (!iv.contains(t)) return false;
-    t_out = t;
-    return true;
-}
 
 }  // namespace wt
