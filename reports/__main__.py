@@ -48,7 +48,8 @@ def summary_table(results: dict) -> str:
     for s in sorted(results["scenes"], key=lambda s: (s["passed"], s["name"])):
         v = s.get("verdicts", {})
         w = s.get("worst")
-        worst = f"{w['region']}: {w['metric']} {w['value']:.3g} ({w['op']} {w['threshold']:.3g})" if w else "; ".join(s["errors"])[:70]
+        worst = (f"{w['region']}: {w['metric']} {w['value']:.3g} ({w['op']} {w['threshold']:.3g})" if w
+                 else "error (below)")
         rows.append((s["name"], "pass" if v.get("exact", {}).get("passed") else "FAIL",
                      "pass" if v.get("statistical", {}).get("passed") else "FAIL",
                      f"{s['tracer']['seconds']:.3f}" if s.get("tracer") else "-",
@@ -57,6 +58,10 @@ def summary_table(results: dict) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    errors = [f"{s['name']}: {e}" for s in results["scenes"] for e in s["errors"]]
+    if errors:
+        lines.append("\nerrors:")
+        lines += [f"  {e}" for e in errors]
     sm = results["summary"]
     lines.append(f"\n{sm['passed']} of {sm['scenes']} scenes pass; Mitsuba {results['versions']['variant']}"
                  f" ({results['versions']['variant_reason']}); {results['seconds']:.1f} s")

@@ -125,7 +125,8 @@ def _mitsuba_timing(scene) -> dict:
 
 def run_scene(path: Path, opts: Options, bar=None) -> dict:
     from reference import gate, regions, store
-    entry: dict = {"path": str(path.relative_to(ROOT)) if path.resolve().is_relative_to(ROOT) else str(path),
+    rp = path.resolve()
+    entry: dict = {"path": str(rp.relative_to(ROOT)) if rp.is_relative_to(ROOT) else str(path),
                    "name": path.stem, "passed": False, "errors": [], "verdicts": {}}
     try:
         scene = scenes.load(path)

@@ -1,0 +1,55 @@
+"""The commands people run: the main job, the benchmark and the stability sweeps (small settings)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(*args, timeout=600):
+    return subprocess.run([sys.executable, *map(str, args)], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def test_main_job_prints_a_summary_and_exits_by_verdict(tmp_path):
+    out = tmp_path / "report"
+    r = run("-m", "reports", "scenes/canonical/hard_shadow.toml", "scenes/canonical/mirror_sphere.toml",
+            "--out", out, "--path-spp", "0")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "2 of 2 scenes pass" in r.stdout and f"report: {out / 'index.html'}" in r.stdout
+    assert (out / "index.html").exists() and json.loads((out / "results.json").read_text())["summary"]["passed"] == 2
+
+
+def test_main_job_with_a_broken_scene_fails_with_its_message(tmp_path):
+    bad = tmp_path / "broken.toml"
+    bad.write_text((ROOT / "scenes/canonical/hard_shadow.toml").read_text().replace("radius = 0.6", "radius = -0.6"))
+    r = run("-m", "reports", bad, "--out", tmp_path / "report", "--path-spp", "0")
+    assert r.returncode == 1
+    assert "shapes[1].radius" in r.stdout and "Traceback" not in r.stdout + r.stderr
+    r = run("-m", "reports", tmp_path / "missing.toml", "--out", tmp_path / "report2")
+    assert r.returncode == 2 and "does not exist" in r.stderr
+
+
+def test_benchmark_runs_and_records_its_targets(tmp_path):
+    out = tmp_path / "bench.json"
+    r = run("-m", "reports.bench", "scenes/canonical/hard_shadow.toml", "--repeats", "1", "--size", "64", "--spps", "1,4",
+            "--tri-counts", "100,1000", "--sphere-counts", "1,8", "--out", out)
+    assert r.returncode == 0, r.stderr[-2000:]
+    data = json.loads(out.read_text())
+    assert {"equal_spp", "scenes", "scaling", "targets", "machine", "versions", "settings"} <= set(data)
+    assert "time to equal error" in r.stdout and "Targets (measured, not asserted)" in r.stdout
+    assert data["scenes"]["hard_shadow"]["series"]["Mitsuba llvm"][0]["relative_mse"] > 0
+
+
+def test_stability_sweeps_run_and_mark_failures(tmp_path):
+    out = tmp_path / "stability.json"
+    r = run("-m", "reports.stability", "--out", out)
+    assert r.returncode == 0, r.stderr[-2000:]
+    data = json.loads(out.read_text())
+    assert set(data["sweeps"]) == {"scale", "distance", "depth", "spp", "ior"}
+    # The tracer (double precision, relative offsets) holds over the whole distance sweep; every stress
+    # scene is finite and gated as gate.toml documents.
+    assert "tracer" not in data["sweeps"]["distance"]["fails_at"]
+    assert all(row["finite"] and row["as_documented"] for row in data["stress"]), data["stress"]
