@@ -36,7 +36,9 @@ def bench_charts(bench: dict | None) -> dict:
     """SVG charts from the benchmark's JSON: error against time per scene and in summary, and scaling."""
     if not bench:
         return {}
-    out = {"scenes": [], "summary": None, "scaling": [], "table": bench.get("table", [])}
+    out = {"scenes": [], "summary": None, "scaling": [], "table": bench.get("table", []),
+           "equal_spp": bench.get("equal_spp", []), "targets": bench.get("targets", []),
+           "settings": bench.get("settings", {})}
     summary = []
     for name, data in sorted(bench.get("scenes", {}).items()):
         series = []

@@ -29,6 +29,12 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
+    # Fuzzing explores new inputs on every local run; in CI (CI=true) it replays a fixed sequence, so that
+    # a submission's fate never rests on the draw. Failures found locally are kept in .hypothesis/.
+    from hypothesis import settings
+    settings.register_profile("ci", derandomize=True, print_blob=True)
+    if os.environ.get("CI"):
+        settings.load_profile("ci")
 
 
 @pytest.fixture(scope="session")
