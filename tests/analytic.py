@@ -270,3 +270,38 @@ def mirror_view(with_mirror: bool, reflectance=0.8) -> str:
         u_axis = [1.0, 0.3, 0.0]
         size = [6.0, 6.0]
     """) + textwrap.dedent(mirror)
+
+
+def sun_plane(direction=(0.3, -1.0, 0.2), irradiance=2.0, albedo=0.6) -> str:
+    """A diffuse floor under a directional light: L = albedo / pi * E cos(theta), the same everywhere."""
+    return textwrap.dedent(f"""
+        format = 1
+        [camera]
+        eye = [0.0, 3.0, 0.0]
+        look_at = [0.0, 0.0, -0.001]
+        up = [0.0, 0.0, -1.0]
+        fov_y = 50.0
+        width = 16
+        height = 12
+        [render]
+        max_depth = 0
+        [[lights]]
+        type = "directional"
+        direction = {_fmt(direction)}
+        irradiance = [{irradiance}, {irradiance}, {irradiance}]
+        [materials.floor]
+        type = "diffuse"
+        albedo = [{albedo}, {albedo}, {albedo}]
+        [[shapes]]
+        type = "rectangle"
+        material = "floor"
+        center = [0.0, 0.0, 0.0]
+        normal = [0.0, 1.0, 0.0]
+        u_axis = [1.0, 0.0, 0.0]
+        size = [100.0, 100.0]
+    """)
+
+
+def sun_plane_radiance(direction=(0.3, -1.0, 0.2), irradiance=2.0, albedo=0.6) -> float:
+    d = [c / math.sqrt(sum(x * x for x in direction)) for c in direction]
+    return albedo / math.pi * irradiance * -d[1]

@@ -43,6 +43,10 @@ def test_lit_plane_pixel_matches_closed_form(mi_variant):
     np.testing.assert_allclose(img[..., 0], expected, rtol=2e-5)  # float32
 
 
+def test_directional_light_matches_closed_form(mi_variant):
+    np.testing.assert_allclose(mi_pixel(analytic.sun_plane()), analytic.sun_plane_radiance(), rtol=2e-5)
+
+
 def test_closed_sphere_is_half_everywhere(mi_variant):
     np.testing.assert_allclose(mi_pixel(analytic.closed_sphere(), spp=4), 0.5, atol=2e-6)
 

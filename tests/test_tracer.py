@@ -51,6 +51,11 @@ def test_lit_plane_matches_closed_form_pixel_by_pixel():
     np.testing.assert_allclose(img[..., 0], expected, rtol=1e-6)
 
 
+def test_directional_light_matches_closed_form():
+    img = tracer.render(scenes.loads(analytic.sun_plane())).image
+    np.testing.assert_allclose(img, analytic.sun_plane_radiance(), rtol=1e-6)
+
+
 def test_closed_sphere_is_half_everywhere():
     # pbrt-v4's analytic test: radiance 0.5 inside a diffuse sphere (albedo 0.5) around a light of intensity pi.
     img = tracer.render(scenes.loads(analytic.closed_sphere()), spp=4).image
