@@ -35,3 +35,11 @@ if(TRACER_NATIVE)
 endif()
 
 install(TARGETS _core LIBRARY DESTINATION tracer)
+
+# Typed stubs (tracer/_core.pyi) for editors and type checkers, generated from the compiled module.
+nanobind_add_stub(_core_stub
+  MODULE _core
+  OUTPUT _core.pyi
+  PYTHON_PATH $<TARGET_FILE_DIR:_core>
+  DEPENDS _core)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/_core.pyi DESTINATION tracer)
