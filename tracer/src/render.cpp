@@ -8,7 +8,9 @@
 // depth rule, and a fixed order inside each tile: bit-identical images for any thread count.
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <thread>
+#include <type_traits>
 
 #include "packet.h"
 #include "scene.h"
@@ -57,12 +59,15 @@ struct ShadowRay {
     bool first;         // from the camera ray's own (diffuse) hit: counts towards the occlusion AOV
 };
 
+// All-zero is the initial state (shape and material are stored plus one, 0 for "no hit yet"), so a
+// batch's states are cleared with one memset: clearing them member by member showed up in profiles.
 struct SampleState {
-    Vec3 L{0, 0, 0};
-    bool reflection = false, refraction = false;
-    int occluded = 0;
-    int32_t shape = -1, material = -1;
+    Vec3 L;
+    uint8_t reflection, refraction;
+    int32_t occluded;
+    int32_t shape1, material1;
 };
+static_assert(std::is_trivially_copyable_v<SampleState>);
 
 struct TileTracer {
     const SceneData& s;
@@ -155,9 +160,9 @@ struct TileTracer {
         const Ray& ray = pr.ray;
         const Prim& prim = s.bvh.prims[h.prim];
         const Material& m = s.materials[s.shape_material[prim.shape]];
-        if (pr.depth == 0 && st.shape < 0) {
-            st.shape = static_cast<int32_t>(prim.shape);
-            st.material = static_cast<int32_t>(m.kind);
+        if (pr.depth == 0 && st.shape1 == 0) {
+            st.shape1 = static_cast<int32_t>(prim.shape) + 1;
+            st.material1 = static_cast<int32_t>(m.kind) + 1;
         }
         const Vec3 p = ray.o + ray.d * h.t;
         const Vec3 ng = s.bvh.normal(h, p);
@@ -251,7 +256,8 @@ struct TileTracer {
         const int batch = std::max(1, 4096 / npix);
         for (int i0 = 0; i0 < spp; i0 += batch) {
             const int nb = std::min(batch, spp - i0);
-            samples.assign(static_cast<size_t>(npix) * nb, SampleState{});
+            samples.resize(static_cast<size_t>(npix) * nb);
+            std::memset(static_cast<void*>(samples.data()), 0, samples.size() * sizeof(SampleState));
             const size_t nq = static_cast<size_t>(npix) * nb;
             queue.resize(nq);
             cam_x.resize(nq);
@@ -311,8 +317,8 @@ struct TileTracer {
                 }
                 if (i0 == 0) {
                     const size_t pix = static_cast<size_t>(y0 + j / tw) * s.camera.width + (x0 + j % tw);
-                    out.shape_id[pix] = samples[static_cast<size_t>(j) * nb].shape;
-                    out.material[pix] = samples[static_cast<size_t>(j) * nb].material;
+                    out.shape_id[pix] = samples[static_cast<size_t>(j) * nb].shape1 - 1;
+                    out.material[pix] = samples[static_cast<size_t>(j) * nb].material1 - 1;
                 }
             }
         }
