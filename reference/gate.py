@@ -13,6 +13,7 @@ failure reads "refraction: relative_mse 0.03 > 0.0002".
 """
 from __future__ import annotations
 
+import functools
 import json
 import tomllib
 from dataclasses import asdict, dataclass, field
@@ -117,9 +118,19 @@ def _jsonable(x):
     return x
 
 
+@functools.lru_cache(maxsize=8)
+def _gate_data(path: str, mtime_ns: int) -> dict:
+    return tomllib.loads(Path(path).read_text())
+
+
+def _gate(path: Path) -> dict:
+    """gate.toml, parsed once per version of the file."""
+    return _gate_data(str(path), Path(path).stat().st_mtime_ns)
+
+
 def thresholds(scene_name: str, mode: str, path: Path = GATE_FILE) -> dict:
     """The scene's thresholds for a mode: the defaults with its overrides applied."""
-    data = tomllib.loads(Path(path).read_text())
+    data = _gate(path)
     t = dict(data["default"][mode])
     t.update(data.get("scene", {}).get(scene_name, {}).get(mode, {}))
     return t
@@ -127,15 +138,17 @@ def thresholds(scene_name: str, mode: str, path: Path = GATE_FILE) -> dict:
 
 def expected_difference(scene_name: str, path: Path = GATE_FILE) -> str | None:
     """The documented reason a scene is expected to fail its gate (a known limit of one renderer), if any."""
-    data = tomllib.loads(Path(path).read_text())
+    data = _gate(path)
     return data.get("scene", {}).get(scene_name, {}).get("expected_difference")
 
 
-def _metrics(ref, img, mask, flip_map) -> dict:
+def _metrics(ref, img, mask, flip_map, ssim_map) -> dict:
     out = {}
     for name in REPORTED:
         if name == "flip":
             out[name] = M.flip(ref, img, mask=mask, error_map=flip_map)
+        elif name == "ssim":
+            out[name] = M.ssim(ref, img, mask=mask, similarity_map=ssim_map)
         else:
             out[name] = M.ALL[name](ref, img, mask=mask)
     return out
@@ -153,7 +166,8 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
     img = candidate.image
     _, _, _ = M.check_inputs(ref_img, img, names=(f"{scene.name} reference", f"{scene.name} {candidate.label} image"))
     masks = R.regions(reference.aovs, len(scene.lights))
-    flip_map = M.flip_map(ref_img, img)
+    flip_map = M.flip_map(ref_img, img)  # both maps once per image, then averaged per region
+    ssim_map = M.ssim_map(ref_img, img)
     checks: list[Check] = []
     region_data: dict[str, dict] = {}
     edges = masks["edges"]
@@ -194,7 +208,7 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
             continue
         m = masks[name]
         n = int(m.sum())
-        entry = {"pixels": n, "metrics": _metrics(ref_img, img, m, flip_map) if n else {}}
+        entry = {"pixels": n, "metrics": _metrics(ref_img, img, m, flip_map, ssim_map) if n else {}}
         region_data[name] = entry
         if n == 0 or name == "edges":
             continue

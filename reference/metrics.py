@@ -83,19 +83,24 @@ def psnr(reference, test, *, mask=None, peak: float = 1.0) -> float:
     return float("inf") if e == 0 else float(20 * np.log10(peak / e))
 
 
-def ssim(reference, test, *, mask=None) -> float:
-    """scikit-image SSIM on the sRGB-encoded images in [0, 1] (what people see), averaged over the mask."""
+def ssim_map(reference, test) -> np.ndarray:
+    """scikit-image's H x W SSIM map on the sRGB-encoded images in [0, 1] (what people see)."""
     from skimage.metrics import structural_similarity
 
-    r, t, m = check_inputs(reference, test, mask)
-    if _empty(m):
-        return float("nan")
+    r, t, _ = check_inputs(reference, test)
     a, b = srgb_encode(r) / 255.0, srgb_encode(t) / 255.0
     win = max(3, min(7, min(a.shape[:2]) // 2 * 2 - 1))
     _, smap = structural_similarity(a, b, data_range=1.0, channel_axis=-1 if a.ndim == 3 else None,
                                     full=True, win_size=win)
-    if smap.ndim == 3:
-        smap = smap.mean(axis=-1)
+    return smap.mean(axis=-1) if smap.ndim == 3 else smap
+
+
+def ssim(reference, test, *, mask=None, similarity_map: np.ndarray | None = None) -> float:
+    """SSIM averaged over the mask (pass a precomputed ``similarity_map`` to avoid recomputing it)."""
+    r, t, m = check_inputs(reference, test, mask)
+    if _empty(m):
+        return float("nan")
+    smap = ssim_map(r, t) if similarity_map is None else similarity_map
     return float(smap[m].mean())
 
 

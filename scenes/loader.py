@@ -445,32 +445,37 @@ def _parse(text: str, file: str, folder: Path | None) -> tuple[Scene | None, lis
     return scene, ctx.problems
 
 
-def check(path) -> list[Problem]:
-    """Every problem in the scene file, errors and warnings; never raises."""
-    path = Path(path)
+def _read(path: Path) -> tuple[str | None, list[Problem]]:
+    """The file's text, or the one problem that stops it being read."""
     try:
         data = path.read_bytes() if path.stat().st_size <= MAX_SCENE_BYTES else None
     except FileNotFoundError:
-        return [Problem("error", str(path), "", "file does not exist")]
+        return None, [Problem("error", str(path), "", "file does not exist")]
     except OSError as exc:
-        return [Problem("error", str(path), "", f"cannot read the file: {exc.strerror or exc}")]
+        return None, [Problem("error", str(path), "", f"cannot read the file: {exc.strerror or exc}")]
     if data is None:
-        return [Problem("error", str(path), "", f"file is larger than {MAX_SCENE_BYTES >> 20} MiB")]
+        return None, [Problem("error", str(path), "", f"file is larger than {MAX_SCENE_BYTES >> 20} MiB")]
     try:
-        text = data.decode("utf-8")
+        return data.decode("utf-8"), []
     except UnicodeDecodeError as exc:
-        return [Problem("error", str(path), "", f"not UTF-8 text (byte {exc.start})")]
-    return _parse(text, str(path), path.parent)[1]
+        return None, [Problem("error", str(path), "", f"not UTF-8 text (byte {exc.start})")]
+
+
+def check(path) -> list[Problem]:
+    """Every problem in the scene file, errors and warnings; never raises."""
+    path = Path(path)
+    text, problems = _read(path)
+    return problems if text is None else _parse(text, str(path), path.parent)[1]
 
 
 def load(path) -> Scene:
     """Loads and validates a scene file. Raises ``SceneError`` (listing every problem) on bad input."""
     path = Path(path)
-    problems = check(path)
-    if any(p.severity == "error" for p in problems):
+    text, problems = _read(path)
+    if text is None:
         raise SceneError(problems)
-    scene, problems = _parse(path.read_text("utf-8"), str(path), path.parent)
-    if scene is None:  # the file changed between the two reads
+    scene, problems = _parse(text, str(path), path.parent)
+    if scene is None:
         raise SceneError(problems)
     return scene
 
