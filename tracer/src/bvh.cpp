@@ -33,6 +33,9 @@ Aabb Bvh::bounds(const Prim& p) const {
 }
 
 void Bvh::build() {
+    triangle_normals.resize(triangles.size());
+    for (size_t i = 0; i < triangles.size(); ++i)
+        triangle_normals[i] = normalize(cross(triangles[i].e1, triangles[i].e2));
     const uint32_t n = static_cast<uint32_t>(prims.size());
     std::vector<uint32_t> ids(n);
     std::vector<Aabb> boxes(n);
@@ -142,10 +145,7 @@ Vec3 Bvh::normal(const Hit& h, const Vec3& p) const {
     switch (pr.kind) {
         case PrimKind::Sphere: return normalize(p - spheres[pr.index].c);
         case PrimKind::Rect: return rects[pr.index].n;
-        case PrimKind::Triangle: {
-            const Triangle& t = triangles[pr.index];
-            return normalize(cross(t.e1, t.e2));
-        }
+        case PrimKind::Triangle: return triangle_normals[pr.index];
     }
     return {0, 0, 1};
 }

@@ -33,6 +33,7 @@ public:
     std::vector<Sphere> spheres;
     std::vector<Rect> rects;
     std::vector<Triangle> triangles;
+    std::vector<Vec3> triangle_normals;  // unit, from build(): shading needs one per hit
     std::vector<Prim> prims;  // reordered by the build
     std::vector<BvhNode> nodes;
 

@@ -1,12 +1,14 @@
-// The Whitted ray tree, traced a generation at a time per tile.
+// The Whitted ray tree, traced a packet at a time.
 //
-// Whitted's radiance is linear in the weights along the tree: L = sum over the tree's diffuse hits of
-// (product of the specular weights above) x (ambient + unshadowed lights) + background at misses. So
-// instead of recursing ray by ray, each tile keeps a queue of rays with their weights; a generation is
-// intersected in packets of kLanes coherent rays, shaded ray by ray (pushing one shadow ray per light and
-// the reflected / refracted children), and its shadow rays are tested in packets too. Same sum, same
-// depth rule, and a fixed order inside each tile: bit-identical images for any thread count.
+// A packet holds kLanes camera samples of one tile (neighbouring sub-pixel points, so its rays are
+// coherent). The packet is intersected, shaded lane by lane in vector loops, and its children are packets
+// too: one shadow packet per light, one packet of reflected and one of refracted rays. Lane k of every
+// packet in the tree belongs to the same camera sample, so radiance is summed straight into that sample's
+// lane: no queues, no scatter. Lanes that do not take a branch are masked off (their packet may be
+// sparse, which costs less than gathering rays into new packets). The sum, the depth rule and the order
+// of work inside a tile are fixed: bit-identical images for any thread count.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <thread>
@@ -14,6 +16,7 @@
 
 #include "packet.h"
 #include "scene.h"
+#include "simd.h"
 
 namespace wt {
 namespace {
@@ -44,193 +47,190 @@ inline uint64_t mix64(uint64_t x) {  // splitmix64 finaliser
     return x ^ (x >> 31);
 }
 
-struct PathRay {
-    Ray ray;
-    Vec3 weight;      // product of the specular weights from the camera to this ray
-    uint32_t sample;  // index into the tile's samples
-    int depth;
+// A packet of rays with the weight each carries: the product of the specular weights from the camera.
+struct alignas(64) Rays {
+    Packet p;
+    double w[3][kLanes];
 };
 
-struct ShadowRay {
-    Ray ray;
-    double tmax;
-    Vec3 contribution;  // added to the sample when the light is reached
-    uint32_t sample;
-    bool first;         // from the camera ray's own (diffuse) hit: counts towards the occlusion AOV
+// What the tree adds up for the kLanes camera samples of one packet.
+struct alignas(64) Samples {
+    double L[3][kLanes];
+    int32_t occluded[kLanes];  // lights occluded at the camera ray's own (diffuse) hit
+    int32_t shape[kLanes], material[kLanes];  // first hit, -1 for a miss
+    unsigned reflection, refraction;           // lanes to which a reflected / refracted ray contributed
 };
 
-// All-zero is the initial state (shape and material are stored plus one, 0 for "no hit yet"), so a
-// batch's states are cleared with one memset: clearing them member by member showed up in profiles.
-struct SampleState {
-    Vec3 L;
-    uint8_t reflection, refraction;
-    int32_t occluded;
-    int32_t shape1, material1;
-};
-static_assert(std::is_trivially_copyable_v<SampleState>);
+inline int popcount(unsigned m) { return __builtin_popcount(m); }
 
 struct TileTracer {
     const SceneData& s;
     RayCounts counts;
-    std::vector<PathRay> queue, next;
-    std::vector<ShadowRay> shadows;
-    std::vector<SampleState> samples;
-    std::vector<Hit> hits;
-    std::vector<int32_t> blocked;
+    std::vector<std::array<Rays, 2>> children;  // per depth: the reflected and the refracted packet
+    Packet shadow;
+    Samples acc;
 
-    explicit TileTracer(const SceneData& scene) : s(scene) {}
+    explicit TileTracer(const SceneData& scene)
+        : s(scene), children(static_cast<size_t>(std::max(0, scene.settings.max_depth)) + 1) {}
 
-    Vec3 albedo_at(const Material& m, const Hit& h) const {
+    Vec3 albedo_at(const Material& m, int32_t prim, double a, double b) const {
         if (m.kind != MatKind::Checker) return m.albedo0;
-        const Rect& r = s.bvh.rects[s.bvh.prims[h.prim].index];
+        const Rect& r = s.bvh.rects[s.bvh.prims[prim].index];
         // Squares are counted from the rectangle's (-u, -v) corner; that corner's square has albedo0.
-        long long i = static_cast<long long>(std::floor((h.a + r.hu) / m.square));
-        long long j = static_cast<long long>(std::floor((h.b + r.hv) / m.square));
+        long long i = static_cast<long long>(std::floor((a + r.hu) / m.square));
+        long long j = static_cast<long long>(std::floor((b + r.hv) / m.square));
         return ((i + j) & 1) ? m.albedo1 : m.albedo0;
     }
 
-    std::vector<double> cam_x, cam_y, cam_dx, cam_dy, cam_dz;
-
-    // The camera rays of a batch from their raster points, in one vectorisable loop (the square roots and
-    // divisions of the normalisation were the hottest scalar instructions).
-    void camera_rays(size_t nq) {
-        const Camera& c = s.camera;
-        cam_dx.resize(nq);
-        cam_dy.resize(nq);
-        cam_dz.resize(nq);
-        const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
-        for (size_t q = 0; q < nq; ++q) {
-            double sx = cam_x[q] * ax - c.tan_x;
-            double sy = c.tan_y - cam_y[q] * ay;
-            double x = c.forward.x + c.right.x * sx + c.up.x * sy;
-            double y = c.forward.y + c.right.y * sx + c.up.y * sy;
-            double z = c.forward.z + c.right.z * sx + c.up.z * sy;
-            double inv = 1.0 / std::sqrt(x * x + y * y + z * z);
-            cam_dx[q] = x * inv;
-            cam_dy[q] = y * inv;
-            cam_dz[q] = z * inv;
+    // Shades one packet at the given depth: background for misses, ambient and one shadow packet per light
+    // for diffuse hits, and the reflected and refracted packets (traced recursively) for specular hits.
+    void trace(Rays& r, int depth) {
+        Packet& p = r.p;
+        p.finish();
+        intersect_packet(s.bvh, p);
+        // Per-lane lookups (primitive, material, normal) are a gather; the arithmetic after it is done on all
+        // lanes at once, and each result is kept only for the lanes it belongs to.
+        const V3 o = V3::load(p.ox, p.oy, p.oz), d = V3::load(p.dx, p.dy, p.dz);
+        const V t = V::load(p.tmax);
+        const V3 h = o + d * t;  // hit points
+        alignas(64) double hx[kLanes], hy[kLanes], hz[kLanes];
+        h.store(hx, hy, hz);
+        alignas(64) double nx[kLanes], ny[kLanes], nz[kLanes], c0[kLanes], c1[kLanes], c2[kLanes];
+        alignas(64) double ior_in[kLanes], ior_out[kLanes];
+        Mask diffuse = 0, mirror = 0, glass = 0, missed = 0;
+        for (int k = 0; k < kLanes; ++k) {
+            nx[k] = ny[k] = 0; nz[k] = 1; c0[k] = c1[k] = c2[k] = 0; ior_in[k] = ior_out[k] = 1;
         }
-        for (size_t q = 0; q < nq; ++q) {
-            PathRay& pr = queue[q];
-            pr.ray = Ray{c.eye, Vec3{cam_dx[q], cam_dy[q], cam_dz[q]}};
-            pr.weight = Vec3{1, 1, 1};
-            pr.depth = 0;
+        for (Mask lanes = p.active; lanes; lanes &= lanes - 1) {
+            const int k = __builtin_ctz(lanes);
+            if (p.prim[k] < 0) { missed |= 1u << k; continue; }
+            const Prim& prim = s.bvh.prims[p.prim[k]];
+            const Material& m = s.materials[s.shape_material[prim.shape]];
+            if (depth == 0) {
+                acc.shape[k] = static_cast<int32_t>(prim.shape);
+                acc.material[k] = static_cast<int32_t>(m.kind);
+            }
+            Vec3 n;
+            switch (prim.kind) {
+                case PrimKind::Sphere: n = normalize(Vec3{hx[k], hy[k], hz[k]} - s.bvh.spheres[prim.index].c); break;
+                case PrimKind::Rect: n = s.bvh.rects[prim.index].n; break;
+                default: n = s.bvh.triangle_normals[prim.index]; break;
+            }
+            nx[k] = n.x; ny[k] = n.y; nz[k] = n.z;
+            Vec3 c = m.albedo0;
+            switch (m.kind) {
+                case MatKind::Checker: c = albedo_at(m, p.prim[k], p.a[k], p.b[k]); [[fallthrough]];
+                case MatKind::Diffuse: diffuse |= 1u << k; break;
+                case MatKind::Mirror: mirror |= 1u << k; break;
+                case MatKind::Glass: glass |= 1u << k; ior_in[k] = m.ior_inside; ior_out[k] = m.ior_outside; break;
+            }
+            c0[k] = c.x; c1[k] = c.y; c2[k] = c.z;
         }
+        const V3 w = V3::load(r.w[0], r.w[1], r.w[2]);
+        if (missed) {
+            const Vec3& bg = s.settings.background;
+            add(missed, w * V3::splat(bg.x, bg.y, bg.z));
+        }
+        if (!(diffuse | mirror | glass)) return;
+        const V3 n = V3::load(nx, ny, nz);
+        const V cos_d = dot(d, n);
+        const Mask front = cos_d < V(0.0);
+        const V3 nf = select(front, n, V3{-n.x, -n.y, -n.z});  // faces the incoming ray
+        const V eps = V(kRelativeOffset) * max(max(max(abs(h.x), abs(h.y)), max(abs(h.z), t)), V(1e-300));
+        const V3 c = V3::load(c0, c1, c2);
+        if (diffuse) shade_diffuse(depth, diffuse, w, h + nf * eps, nf, c);
+        if ((mirror | glass) && depth < s.settings.max_depth)
+            spawn_specular(depth, mirror, glass, w, d, h, nf, cos_d, front, eps, c, V::load(ior_in), V::load(ior_out));
+        // Otherwise a specular hit at the depth limit is black, as in pbrt's Whitted integrator and Mitsuba's.
     }
 
-    void intersect_all() {
-        hits.resize(queue.size());
-        Packet p;
-        for (size_t base = 0; base < queue.size(); base += kLanes) {
-            p.n = static_cast<int>(std::min<size_t>(kLanes, queue.size() - base));
-            for (int k = 0; k < p.n; ++k) p.set(k, queue[base + k].ray, std::numeric_limits<double>::infinity());
-            p.finish();
-            intersect_packet(s.bvh, p);
-            for (int k = 0; k < p.n; ++k)
-                hits[base + k] = Hit{p.tmax[k], static_cast<uint32_t>(p.prim[k]), p.a[k], p.b[k]};
-            for (int k = 0; k < p.n; ++k)
-                if (p.prim[k] < 0) hits[base + k].t = -1;  // a miss
-        }
+    void add(Mask lanes, const V3& v) {
+        (V::load(acc.L[0]) + select(lanes, v.x, V(0.0))).store(acc.L[0]);
+        (V::load(acc.L[1]) + select(lanes, v.y, V(0.0))).store(acc.L[1]);
+        (V::load(acc.L[2]) + select(lanes, v.z, V(0.0))).store(acc.L[2]);
     }
 
-    void test_shadows() {
-        blocked.resize(shadows.size());
-        Packet p;
-        int32_t occ[kLanes];
-        for (size_t base = 0; base < shadows.size(); base += kLanes) {
-            p.n = static_cast<int>(std::min<size_t>(kLanes, shadows.size() - base));
-            for (int k = 0; k < p.n; ++k) p.set(k, shadows[base + k].ray, shadows[base + k].tmax);
-            p.finish();
-            if (s.settings.faults & kNoShadows) {
-                for (int k = 0; k < kLanes; ++k) occ[k] = 0;
+    // Ambient, then a shadow packet per light from the points just off the surface (on the side the ray
+    // came from).
+    void shade_diffuse(int depth, Mask lanes, const V3& w, const V3& origin, const V3& nf, const V3& albedo) {
+        const Vec3& amb = s.settings.ambient;
+        const V3 wa = w * albedo;
+        add(lanes, wa * V3::splat(amb.x, amb.y, amb.z));
+        Packet& sp = shadow;
+        for (const Light& light : s.lights) {
+            V3 l;
+            V dist, falloff;
+            if (light.directional) {
+                l = V3::splat(-light.pos_or_dir.x, -light.pos_or_dir.y, -light.pos_or_dir.z);
+                dist = V(std::numeric_limits<double>::infinity());
+                falloff = V(1.0);
             } else {
-                occluded_packet(s.bvh, p, occ);
+                const V3 to = V3::splat(light.pos_or_dir.x, light.pos_or_dir.y, light.pos_or_dir.z) - origin;
+                const V d2 = dot(to, to);
+                dist = sqrt(d2);
+                l = to * (V(1.0) / dist);
+                falloff = V(1.0) / d2;
             }
-            for (int k = 0; k < p.n; ++k) blocked[base + k] = occ[k];
+            const V cos_theta = dot(nf, l);
+            sp.active = lanes & (cos_theta > V(0.0));  // else the light is behind this side of the surface
+            if (!sp.active) continue;
+            origin.store(sp.ox, sp.oy, sp.oz);
+            l.store(sp.dx, sp.dy, sp.dz);
+            (dist * V(1 - 1e-9)).store(sp.tmax);
+            sp.finish();
+            counts.shadow += popcount(sp.active);
+            const Mask blocked = (s.settings.faults & kNoShadows) ? 0u : occluded_packet(s.bvh, sp);
+            const V g = V(kInvPi) * cos_theta * falloff;
+            add(sp.active & ~blocked, wa * V3::splat(light.power.x, light.power.y, light.power.z) * g);
+            if (depth == 0)
+                for (Mask b = sp.active & blocked; b; b &= b - 1) acc.occluded[__builtin_ctz(b)]++;
         }
     }
 
-    // One ray's hit: background, or direct light (as shadow rays), or the specular children.
-    void shade(const PathRay& pr, const Hit& h) {
-        SampleState& st = samples[pr.sample];
-        if (h.t < 0) {
-            st.L += pr.weight * s.settings.background;
-            return;
+    // The mirror's reflected packet, and for glass the reflected and refracted packets weighted by exact
+    // unpolarised Fresnel (entering when the ray meets the front, normal side); then traces them.
+    void spawn_specular(int depth, Mask mirror, Mask glass, const V3& w, const V3& d, const V3& h, const V3& nf,
+                        V cos_d, Mask front, V eps, const V3& reflectance, V ior_in, V ior_out) {
+        Rays& R = children[depth][0];
+        Rays& T = children[depth][1];
+        const V3 rd = d - nf * (V(2.0) * dot(d, nf));
+        const V rinv = V(1.0) / sqrt(dot(rd, rd));
+        (h + nf * eps).store(R.p.ox, R.p.oy, R.p.oz);
+        (rd * rinv).store(R.p.dx, R.p.dy, R.p.dz);
+        V(std::numeric_limits<double>::infinity()).store(R.p.tmax);
+        Mask reflect = mirror, refract = 0;
+        V F(1.0);
+        if (glass) {
+            const V n1 = select(front, ior_out, ior_in), n2 = select(front, ior_in, ior_out);
+            const V eta = n1 / n2;
+            const V cos_i = min(V(1.0), abs(cos_d));
+            const V sin2_t = eta * eta * max(V(0.0), V(1.0) - cos_i * cos_i);
+            const Mask transmits = sin2_t < V(1.0);  // else total internal reflection
+            const V cos_t = sqrt(max(V(0.0), V(1.0) - sin2_t));
+            const V rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t);
+            const V rp = (n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t);
+            F = select(transmits, V(0.5) * (rs * rs + rp * rp), V(1.0));
+            if (s.settings.faults & kConstantFresnel) F = select(transmits, V(0.1), V(1.0));
+            reflect |= glass & (F > V(0.0));
+            refract = glass & (F < V(1.0));
+            // Snell's law; radiance is compressed by (n1 / n2)^2 crossing into the denser side, as Mitsuba
+            // transports it.
+            const V3 td = d * eta + nf * (eta * cos_i - cos_t);
+            const V tinv = V(1.0) / sqrt(dot(td, td));
+            (h - nf * eps).store(T.p.ox, T.p.oy, T.p.oz);
+            (td * tinv).store(T.p.dx, T.p.dy, T.p.dz);
+            V(std::numeric_limits<double>::infinity()).store(T.p.tmax);
+            (w * ((V(1.0) - F) * eta * eta)).store(T.w[0], T.w[1], T.w[2]);
         }
-        const Ray& ray = pr.ray;
-        const Prim& prim = s.bvh.prims[h.prim];
-        const Material& m = s.materials[s.shape_material[prim.shape]];
-        if (pr.depth == 0 && st.shape1 == 0) {
-            st.shape1 = static_cast<int32_t>(prim.shape) + 1;
-            st.material1 = static_cast<int32_t>(m.kind) + 1;
-        }
-        const Vec3 p = ray.o + ray.d * h.t;
-        const Vec3 ng = s.bvh.normal(h, p);
-        const double cos_d = dot(ray.d, ng);
-        const bool front = cos_d < 0;
-        const Vec3 nf = front ? ng : -ng;  // faces the incoming ray
-        const double eps = spawn_offset(p, h.t);
-        if (m.kind == MatKind::Diffuse || m.kind == MatKind::Checker) {
-            const Vec3 albedo = albedo_at(m, h);
-            st.L += pr.weight * s.settings.ambient * albedo;
-            const Vec3 origin = p + nf * eps;
-            for (const Light& light : s.lights) {
-                Vec3 l;
-                double dist, falloff;
-                if (light.directional) {
-                    l = -light.pos_or_dir;
-                    dist = std::numeric_limits<double>::infinity();
-                    falloff = 1;
-                } else {
-                    Vec3 to = light.pos_or_dir - origin;
-                    double d2 = dot(to, to);
-                    dist = std::sqrt(d2);
-                    l = to * (1.0 / dist);
-                    falloff = 1.0 / d2;
-                }
-                double cos_theta = dot(nf, l);
-                if (!(cos_theta > 0)) continue;  // the light is behind this side of the surface
-                shadows.push_back(ShadowRay{Ray{origin, l}, dist * (1 - 1e-9),
-                                            pr.weight * albedo * light.power * (kInvPi * cos_theta * falloff),
-                                            pr.sample, pr.depth == 0});
-            }
-            return;
-        }
-        if (pr.depth >= s.settings.max_depth) return;  // black, as pbrt's Whitted integrator (and Mitsuba's)
-        const Vec3 reflected = normalize(ray.d - nf * (2 * dot(ray.d, nf)));
-        if (m.kind == MatKind::Mirror) {
-            st.reflection = true;
-            counts.reflection++;
-            next.push_back(PathRay{Ray{p + nf * eps, reflected}, pr.weight * m.albedo0, pr.sample, pr.depth + 1});
-            return;
-        }
-        // Glass: exact unpolarised Fresnel; entering when the ray meets the front (normal) side.
-        const double n1 = front ? m.ior_outside : m.ior_inside;
-        const double n2 = front ? m.ior_inside : m.ior_outside;
-        const double eta = n1 / n2;
-        const double cos_i = std::min(1.0, std::fabs(cos_d));
-        const double sin2_t = eta * eta * std::max(0.0, 1 - cos_i * cos_i);
-        double F = 1, cos_t = 0;
-        if (sin2_t < 1) {
-            cos_t = std::sqrt(1 - sin2_t);
-            double rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t);
-            double rp = (n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t);
-            F = 0.5 * (rs * rs + rp * rp);
-        }
-        if (s.settings.faults & kConstantFresnel) F = sin2_t < 1 ? 0.1 : 1.0;
-        if (F > 0) {
-            st.reflection = true;
-            counts.reflection++;
-            next.push_back(PathRay{Ray{p + nf * eps, reflected}, pr.weight * F, pr.sample, pr.depth + 1});
-        }
-        if (F < 1) {
-            st.refraction = true;
-            counts.refraction++;
-            Vec3 dt = normalize(ray.d * eta + nf * (eta * cos_i - cos_t));
-            // Radiance is compressed by (n1 / n2)^2 crossing into the denser side, as Mitsuba transports it.
-            next.push_back(PathRay{Ray{p - nf * eps, dt}, pr.weight * ((1 - F) * eta * eta), pr.sample,
-                                   pr.depth + 1});
-        }
+        select(glass, w * F, w * reflectance).store(R.w[0], R.w[1], R.w[2]);
+        R.p.active = reflect;
+        T.p.active = refract;
+        acc.reflection |= reflect;
+        acc.refraction |= refract;
+        counts.reflection += popcount(reflect);
+        counts.refraction += popcount(refract);
+        if (reflect) trace(R, depth + 1);
+        if (refract) trace(T, depth + 1);
     }
 
     struct PixelSums {
@@ -241,90 +241,87 @@ struct TileTracer {
 
     void render_tile(int x0, int y0, int x1, int y1, const Outputs& out) {
         const Settings& st = s.settings;
+        const Camera& c = s.camera;
         const int tw = x1 - x0, th = y1 - y0, npix = tw * th, spp = st.spp;
         const int k = static_cast<int>(std::lround(std::sqrt(static_cast<double>(spp))));
         const bool square = k * k == spp;
         sums.assign(npix, PixelSums{});
         rngs.clear();
         for (int j = 0; j < npix; ++j) {
-            const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * s.camera.width + (x0 + j % tw);
+            const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * c.width + (x0 + j % tw);
             rngs.emplace_back(mix64(st.seed ^ mix64(pix)), mix64(pix + 0x51ED));
         }
-        // Samples go in batches (about 4096 camera rays) so memory stays flat for any spp. Within a batch
-        // the order is sample-major: consecutive rays are neighbouring pixels at the same sub-pixel point,
-        // so a packet's rays are coherent. Each pixel's generator runs through its samples in order.
-        const int batch = std::max(1, 4096 / npix);
-        for (int i0 = 0; i0 < spp; i0 += batch) {
-            const int nb = std::min(batch, spp - i0);
-            samples.resize(static_cast<size_t>(npix) * nb);
-            std::memset(static_cast<void*>(samples.data()), 0, samples.size() * sizeof(SampleState));
-            const size_t nq = static_cast<size_t>(npix) * nb;
-            queue.resize(nq);
-            cam_x.resize(nq);
-            cam_y.resize(nq);
-            for (int i = i0; i < i0 + nb; ++i) {
-                const int si = i % k, sj = i / k;  // the sample's stratum (hoisted: integer division is slow)
-                size_t q = static_cast<size_t>(i - i0) * npix;
-                for (int yy = 0, j = 0; yy < th; ++yy) {
-                    for (int xx = 0; xx < tw; ++xx, ++j, ++q) {
-                        double ox, oy;
-                        if (!st.jittered) {  // k x k sub-pixel centres: Mitsuba's unjittered stratified points
-                            ox = (si + 0.5) / k;
-                            oy = (sj + 0.5) / k;
-                        } else if (square) {  // one uniform point in each of k x k strata
-                            ox = (si + rngs[j].uniform()) / k;
-                            oy = (sj + rngs[j].uniform()) / k;
-                        } else {
-                            ox = rngs[j].uniform();
-                            oy = rngs[j].uniform();
-                        }
-                        cam_x[q] = x0 + xx + ox;
-                        cam_y[q] = y0 + yy + oy;
-                        queue[q].sample = static_cast<uint32_t>(j * nb + (i - i0));
-                    }
+        const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
+        // Samples in pixel-major order, kLanes at a time: a packet is the samples of one pixel (or of a few
+        // neighbouring ones at low spp), which are as coherent as rays get. Each pixel's generator runs
+        // through its samples in order.
+        const int64_t total = static_cast<int64_t>(npix) * spp;
+        int j = 0, i = 0;  // pixel and sample of the next lane
+        Rays cam;
+        alignas(64) double px[kLanes], py[kLanes];
+        int lane_pixel[kLanes], lane_sample[kLanes];
+        for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
+            const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
+            for (int l = 0; l < n; ++l) {
+                const int xx = j % tw, yy = j / tw;
+                double ox, oy;
+                if (!st.jittered) {  // k x k sub-pixel centres: Mitsuba's unjittered stratified points
+                    ox = (i % k + 0.5) / k;
+                    oy = (i / k + 0.5) / k;
+                } else if (square) {  // one uniform point in each of k x k strata
+                    ox = (i % k + rngs[j].uniform()) / k;
+                    oy = (i / k + rngs[j].uniform()) / k;
+                } else {
+                    ox = rngs[j].uniform();
+                    oy = rngs[j].uniform();
                 }
+                px[l] = x0 + xx + ox;
+                py[l] = y0 + yy + oy;
+                lane_pixel[l] = j;
+                lane_sample[l] = i;
+                if (++i == spp) { i = 0; ++j; }
             }
-            camera_rays(nq);
-            counts.camera += queue.size();
-            while (!queue.empty()) {
-                intersect_all();
-                next.clear();
-                shadows.clear();
-                for (size_t r = 0; r < queue.size(); ++r) shade(queue[r], hits[r]);
-                test_shadows();
-                counts.shadow += shadows.size();
-                for (size_t r = 0; r < shadows.size(); ++r) {
-                    const ShadowRay& sr = shadows[r];
-                    if (!blocked[r]) samples[sr.sample].L += sr.contribution;
-                    else if (sr.first) samples[sr.sample].occluded++;
-                }
-                queue.swap(next);
+            for (int l = n; l < kLanes; ++l) { px[l] = px[0]; py[l] = py[0]; }
+            // Camera rays from their raster points.
+            const V sx = V::load(px) * V(ax) - V(c.tan_x);
+            const V sy = V(c.tan_y) - V::load(py) * V(ay);
+            const V3 dir = V3::splat(c.forward.x, c.forward.y, c.forward.z) +
+                           V3::splat(c.right.x, c.right.y, c.right.z) * sx + V3::splat(c.up.x, c.up.y, c.up.z) * sy;
+            (dir * (V(1.0) / sqrt(dot(dir, dir)))).store(cam.p.dx, cam.p.dy, cam.p.dz);
+            V3::splat(c.eye.x, c.eye.y, c.eye.z).store(cam.p.ox, cam.p.oy, cam.p.oz);
+            V(std::numeric_limits<double>::infinity()).store(cam.p.tmax);
+            V3::splat(1, 1, 1).store(cam.w[0], cam.w[1], cam.w[2]);
+            V3::splat(0, 0, 0).store(acc.L[0], acc.L[1], acc.L[2]);
+            for (int l = 0; l < kLanes; ++l) {
+                acc.occluded[l] = 0;
+                acc.shape[l] = acc.material[l] = -1;
             }
-            for (int j = 0; j < npix; ++j) {
-                PixelSums& ps = sums[j];
-                for (int i = 0; i < nb; ++i) {
-                    const SampleState& ss = samples[static_cast<size_t>(j) * nb + i];
-                    Vec3 L = ss.L;
-                    if (!std::isfinite(L.x) || !std::isfinite(L.y) || !std::isfinite(L.z)) {
-                        counts.nonfinite++;  // never let a NaN or Inf reach the image
-                        L = {0, 0, 0};
-                    }
-                    const double c[3] = {L.x, L.y, L.z};
-                    for (int ch = 0; ch < 3; ++ch) { ps.sum[ch] += c[ch]; ps.sum2[ch] += c[ch] * c[ch]; }
-                    ps.refl += ss.reflection;
-                    ps.refr += ss.refraction;
-                    ps.occ += ss.occluded;
+            acc.reflection = acc.refraction = 0;
+            cam.p.active = (1u << n) - 1;
+            counts.camera += n;
+            trace(cam, 0);
+            for (int l = 0; l < n; ++l) {
+                double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};
+                if (!std::isfinite(L[0]) || !std::isfinite(L[1]) || !std::isfinite(L[2])) {
+                    counts.nonfinite++;  // never let a NaN or Inf reach the image
+                    L[0] = L[1] = L[2] = 0;
                 }
-                if (i0 == 0) {
-                    const size_t pix = static_cast<size_t>(y0 + j / tw) * s.camera.width + (x0 + j % tw);
-                    out.shape_id[pix] = samples[static_cast<size_t>(j) * nb].shape1 - 1;
-                    out.material[pix] = samples[static_cast<size_t>(j) * nb].material1 - 1;
+                PixelSums& ps = sums[lane_pixel[l]];
+                for (int ch = 0; ch < 3; ++ch) { ps.sum[ch] += L[ch]; ps.sum2[ch] += L[ch] * L[ch]; }
+                ps.refl += (acc.reflection >> l) & 1u;
+                ps.refr += (acc.refraction >> l) & 1u;
+                ps.occ += acc.occluded[l];
+                if (lane_sample[l] == 0) {
+                    const int jj = lane_pixel[l];
+                    const size_t pix = static_cast<size_t>(y0 + jj / tw) * c.width + (x0 + jj % tw);
+                    out.shape_id[pix] = acc.shape[l];
+                    out.material[pix] = acc.material[l];
                 }
             }
         }
-        for (int j = 0; j < npix; ++j) {
-            const size_t pix = static_cast<size_t>(y0 + j / tw) * s.camera.width + (x0 + j % tw);
-            const PixelSums& ps = sums[j];
+        for (int jj = 0; jj < npix; ++jj) {
+            const size_t pix = static_cast<size_t>(y0 + jj / tw) * c.width + (x0 + jj % tw);
+            const PixelSums& ps = sums[jj];
             const double n = spp;
             for (int ch = 0; ch < 3; ++ch) {
                 double mean = ps.sum[ch] / n;
