@@ -7,14 +7,16 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-// Slab test of one box against every lane; returns the lanes that may hit it before tmax. The far end is
-// widened by 1e-12 relative so that rounding never loses a grazing hit (boxes are padded too).
-inline Mask box_mask(const Aabb& bx, const V3& o, const V3& inv, V tmax) {
-    V t0 = (V(bx.lo.x) - o.x) * inv.x, t1 = (V(bx.hi.x) - o.x) * inv.x;
+// Slab test of one box against every lane; returns the lanes that may hit it before tmax. Each slab is
+// one fused multiply-subtract, lo * inv - o * inv (oi holds o * inv). Its rounding error, about 1e-16 of
+// |o| + |lo| along an axis, is covered by the 1e-12 relative padding of every box and by the far end's
+// widening by 1e-12 of t, so the test stays conservative: a grazing hit is never lost.
+inline Mask box_mask(const Aabb& bx, const V3& inv, const V3& oi, V tmax) {
+    V t0 = fmsub(V(bx.lo.x), inv.x, oi.x), t1 = fmsub(V(bx.hi.x), inv.x, oi.x);
     V lo = max(V(0.0), min(t0, t1)), hi = max(t0, t1);
-    t0 = (V(bx.lo.y) - o.y) * inv.y; t1 = (V(bx.hi.y) - o.y) * inv.y;
+    t0 = fmsub(V(bx.lo.y), inv.y, oi.y); t1 = fmsub(V(bx.hi.y), inv.y, oi.y);
     lo = max(lo, min(t0, t1)); hi = min(hi, max(t0, t1));
-    t0 = (V(bx.lo.z) - o.z) * inv.z; t1 = (V(bx.hi.z) - o.z) * inv.z;
+    t0 = fmsub(V(bx.lo.z), inv.z, oi.z); t1 = fmsub(V(bx.hi.z), inv.z, oi.z);
     lo = max(lo, min(t0, t1)); hi = min(hi, max(t0, t1));
     hi = min(hi * V(1 + 1e-12), tmax);
     return lo <= hi;
@@ -72,6 +74,7 @@ template <bool AnyHit>
 Mask traverse(const Bvh& bvh, Packet& p) {
     if (bvh.prims.empty()) return 0;
     const V3 o = V3::load(p.ox, p.oy, p.oz), d = V3::load(p.dx, p.dy, p.dz), inv = V3::load(p.ix, p.iy, p.iz);
+    const V3 oi = o * inv;
     V tmax = V::load(p.tmax), ha = V(0.0), hb = V(0.0);
     Mask live = p.active & 0xFFu, hit = 0;
     uint32_t stack[128];
@@ -79,7 +82,7 @@ Mask traverse(const Bvh& bvh, Packet& p) {
     uint32_t node = 0;
     while (true) {
         const BvhNode& nd = bvh.nodes[node];
-        const Mask m = box_mask(nd.box, o, inv, tmax) & live;
+        const Mask m = box_mask(nd.box, inv, oi, tmax) & live;
         if (m) {
             if (nd.count == 0) {
                 uint32_t first = node + 1, second = nd.first;

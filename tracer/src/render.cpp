@@ -256,32 +256,35 @@ struct TileTracer {
         // neighbouring ones at low spp), which are as coherent as rays get. Each pixel's generator runs
         // through its samples in order.
         const int64_t total = static_cast<int64_t>(npix) * spp;
-        int j = 0, i = 0;  // pixel and sample of the next lane
+        // The next lane's pixel (j, at xx, yy in the tile), sample i, and the sample's stratum (si, sj).
+        int j = 0, xx = 0, yy = 0, i = 0, si = 0, sj = 0;
+        const bool strata = !st.jittered || square;  // k x k strata; otherwise one uniform point per sample
+        const V strata_side(strata ? static_cast<double>(k) : 1.0);
         Rays cam;
-        alignas(64) double px[kLanes], py[kLanes];
+        alignas(64) double px[kLanes], py[kLanes], fx[kLanes], fy[kLanes];
         int lane_pixel[kLanes], lane_sample[kLanes];
         for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
             const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
             for (int l = 0; l < n; ++l) {
-                const int xx = j % tw, yy = j / tw;
-                double ox, oy;
-                if (!st.jittered) {  // k x k sub-pixel centres: Mitsuba's unjittered stratified points
-                    ox = (i % k + 0.5) / k;
-                    oy = (i / k + 0.5) / k;
-                } else if (square) {  // one uniform point in each of k x k strata
-                    ox = (i % k + rngs[j].uniform()) / k;
-                    oy = (i / k + rngs[j].uniform()) / k;
-                } else {
-                    ox = rngs[j].uniform();
-                    oy = rngs[j].uniform();
-                }
-                px[l] = x0 + xx + ox;
-                py[l] = y0 + yy + oy;
+                // Centres: Mitsuba's unjittered stratified points; jittered: a uniform point in the stratum.
+                const double u = st.jittered ? rngs[j].uniform() : 0.5;
+                const double v = st.jittered ? rngs[j].uniform() : 0.5;
+                fx[l] = strata ? si + u : u;
+                fy[l] = strata ? sj + v : v;
+                px[l] = x0 + xx;
+                py[l] = y0 + yy;
                 lane_pixel[l] = j;
                 lane_sample[l] = i;
-                if (++i == spp) { i = 0; ++j; }
+                if (++si == k) { si = 0; ++sj; }
+                if (++i == spp) {
+                    i = si = sj = 0;
+                    ++j;
+                    if (++xx == tw) { xx = 0; ++yy; }
+                }
             }
-            for (int l = n; l < kLanes; ++l) { px[l] = px[0]; py[l] = py[0]; }
+            for (int l = n; l < kLanes; ++l) { px[l] = px[0]; py[l] = py[0]; fx[l] = fx[0]; fy[l] = fy[0]; }
+            (V::load(px) + V::load(fx) / strata_side).store(px);
+            (V::load(py) + V::load(fy) / strata_side).store(py);
             // Camera rays from their raster points.
             const V sx = V::load(px) * V(ax) - V(c.tan_x);
             const V sy = V(c.tan_y) - V::load(py) * V(ay);
@@ -300,12 +303,14 @@ struct TileTracer {
             cam.p.active = (1u << n) - 1;
             counts.camera += n;
             trace(cam, 0);
+            {  // never let a NaN or Inf reach the image
+                const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
+                const Mask finite = isfinite(L.x) & isfinite(L.y) & isfinite(L.z);
+                counts.nonfinite += popcount(cam.p.active & ~finite);
+                select(finite, L, V3::splat(0, 0, 0)).store(acc.L[0], acc.L[1], acc.L[2]);
+            }
             for (int l = 0; l < n; ++l) {
-                double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};
-                if (!std::isfinite(L[0]) || !std::isfinite(L[1]) || !std::isfinite(L[2])) {
-                    counts.nonfinite++;  // never let a NaN or Inf reach the image
-                    L[0] = L[1] = L[2] = 0;
-                }
+                const double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};
                 PixelSums& ps = sums[lane_pixel[l]];
                 for (int ch = 0; ch < 3; ++ch) { ps.sum[ch] += L[ch]; ps.sum2[ch] += L[ch] * L[ch]; }
                 ps.refl += (acc.reflection >> l) & 1u;

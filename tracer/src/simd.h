@@ -40,6 +40,7 @@ inline V abs(V a) { return _mm512_abs_pd(a.v); }
 inline V min(V a, V b) { return _mm512_min_pd(a.v, b.v); }
 inline V max(V a, V b) { return _mm512_max_pd(a.v, b.v); }
 inline V select(Mask m, V a, V b) { return _mm512_mask_blend_pd(static_cast<__mmask8>(m), b.v, a.v); }
+inline V fmsub(V a, V b, V c) { return _mm512_fmsub_pd(a.v, b.v, c.v); }  // a * b - c, rounded once
 inline Mask isfinite(V a) {  // |a| < inf, false for NaN
     return _mm512_cmp_pd_mask(_mm512_abs_pd(a.v), _mm512_set1_pd(INFINITY), _CMP_LT_OQ);
 }
@@ -67,6 +68,7 @@ inline V abs(V a) { V r; for (int k = 0; k < 8; ++k) r.v[k] = std::fabs(a.v[k]);
 inline V min(V a, V b) { V r; for (int k = 0; k < 8; ++k) r.v[k] = a.v[k] < b.v[k] ? a.v[k] : b.v[k]; return r; }
 inline V max(V a, V b) { V r; for (int k = 0; k < 8; ++k) r.v[k] = a.v[k] > b.v[k] ? a.v[k] : b.v[k]; return r; }
 inline V select(Mask m, V a, V b) { V r; for (int k = 0; k < 8; ++k) r.v[k] = (m >> k) & 1u ? a.v[k] : b.v[k]; return r; }
+inline V fmsub(V a, V b, V c) { V r; for (int k = 0; k < 8; ++k) r.v[k] = std::fma(a.v[k], b.v[k], -c.v[k]); return r; }
 inline Mask isfinite(V a) { Mask m = 0; for (int k = 0; k < 8; ++k) m |= Mask(std::isfinite(a.v[k])) << k; return m; }
 
 #endif
