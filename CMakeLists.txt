@@ -30,7 +30,7 @@ target_link_libraries(_core PRIVATE Threads::Threads)
 # -fno-math-errno lets sqrt vectorise in the packet loops; IEEE semantics are otherwise kept.
 target_compile_options(_core PRIVATE -O3 -fno-math-errno -Wall -Wextra)
 # GCC 12 warns inside its own AVX-512 intrinsic headers (a false positive on _mm512 min/max).
-set_source_files_properties(tracer/src/packet.cpp tracer/src/render.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
+set_source_files_properties(tracer/src/packet.cpp tracer/src/render.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized;-Wno-uninitialized")
 if(TRACER_NATIVE)
   # Zen 4 and other AVX-512 chips: 512-bit vectors hold a whole packet of 8 doubles.
   target_compile_options(_core PRIVATE -march=native -mprefer-vector-width=512)

@@ -1,5 +1,6 @@
 #include "bvh.h"
 
+#include <algorithm>
 #include <array>
 
 namespace wt {
@@ -52,13 +53,13 @@ void Bvh::build() {
     if (n == 0) {
         nodes.push_back(BvhNode{Aabb{}, 0, 0, 0});
     } else {
-        build_rec(ids, boxes, cents, 0, n, ordered);
+        build_rec(ids, boxes, cents, 0, n, ordered, 0);
     }
     prims.swap(ordered);
 }
 
 uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, std::vector<Vec3>& cents,
-                        uint32_t begin, uint32_t end, std::vector<Prim>& out) {
+                        uint32_t begin, uint32_t end, std::vector<Prim>& out, int depth) {
     constexpr int kBins = 16;
     constexpr uint32_t kLeafMax = 4;
     const uint32_t node_index = static_cast<uint32_t>(nodes.size());
@@ -78,6 +79,18 @@ uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, st
         return node_index;
     };
     if (count <= 1) return make_leaf();
+    if (depth >= kMedianDepth) {  // a degenerate input: split at the median of the widest centroid axis
+        Vec3 e = cbox.hi - cbox.lo;
+        const int axis = e.x >= e.y && e.x >= e.z ? 0 : (e.y >= e.z ? 1 : 2);
+        const uint32_t mid = begin + count / 2;
+        std::nth_element(ids.begin() + begin, ids.begin() + mid, ids.begin() + end,
+                         [&](uint32_t a, uint32_t b) { return cents[a][axis] < cents[b][axis]; });
+        build_rec(ids, boxes, cents, begin, mid, out, depth + 1);
+        nodes[node_index].first = build_rec(ids, boxes, cents, mid, end, out, depth + 1);
+        nodes[node_index].count = 0;
+        nodes[node_index].axis = static_cast<uint8_t>(axis);
+        return node_index;
+    }
 
     // Binned SAH over the centroid bounds, all three axes.
     double best_cost = std::numeric_limits<double>::infinity();
@@ -132,8 +145,8 @@ uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, st
         best_axis = 0;
     }
     if (mid == begin || mid == end) mid = begin + count / 2;
-    build_rec(ids, boxes, cents, begin, mid, out);
-    uint32_t second = build_rec(ids, boxes, cents, mid, end, out);
+    build_rec(ids, boxes, cents, begin, mid, out, depth + 1);
+    uint32_t second = build_rec(ids, boxes, cents, mid, end, out, depth + 1);
     nodes[node_index].first = second;
     nodes[node_index].count = 0;
     nodes[node_index].axis = static_cast<uint8_t>(best_axis);

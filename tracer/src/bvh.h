@@ -7,6 +7,11 @@
 
 namespace wt {
 
+// Traversal keeps one stack entry per level, so the build never makes a deeper tree: below
+// kMedianDepth it splits at the median (halving the list), which bounds the depth for any input.
+constexpr int kMaxBvhDepth = 96;
+constexpr int kMedianDepth = 48;
+
 enum class PrimKind : uint8_t { Sphere, Rect, Triangle };
 
 struct Prim {
@@ -43,7 +48,7 @@ public:
 
 private:
     uint32_t build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, std::vector<Vec3>& cents,
-                       uint32_t begin, uint32_t end, std::vector<Prim>& out);
+                       uint32_t begin, uint32_t end, std::vector<Prim>& out, int depth);
 };
 
 }  // namespace wt

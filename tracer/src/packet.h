@@ -2,10 +2,11 @@
 // doubles); the math and its tolerances are those of geometry.h.
 #pragma once
 #include "bvh.h"
+#include "simd.h"
 
 namespace wt {
 
-constexpr int kLanes = 8;
+constexpr int kLanes = kWidth;
 
 struct alignas(64) Packet {
     double ox[kLanes], oy[kLanes], oz[kLanes];

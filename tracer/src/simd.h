@@ -1,5 +1,5 @@
-// Eight doubles as one value (a packet's lanes), and masks of eight lanes. With AVX-512 a value is one
-// register; without it, a plain array whose loops the compiler vectorises as far as the target allows.
+// A packet's lanes as one value of kWidth doubles, and masks of kWidth lanes. With AVX-512 a value is a
+// pair of registers; without it, a plain array whose loops the compiler vectorises as far as it can.
 // Written out because GCC's auto-vectoriser gave up on the shading loops (a loop-invariant branch or a
 // gather was enough), leaving them scalar.
 #pragma once
@@ -12,71 +12,136 @@
 
 namespace wt {
 
-using Mask = unsigned;  // bit k is lane k; only the low 8 bits are used
+using Mask = unsigned;  // bit k is lane k
+
+// Lanes per value: two AVX-512 registers. A packet's traversal is one long chain of dependent loads and
+// compares, latency-bound at 8 lanes; the second register fills that latency with useful work (measured:
+// 16 lanes traced about 1.3x faster than 8 on coherent scenes).
+constexpr int kWidth = 16;
 
 #if defined(__AVX512F__)
 
-struct V {
-    __m512d v;
-    V() = default;
-    V(__m512d x) : v(x) {}
-    V(double x) : v(_mm512_set1_pd(x)) {}
-    static V load(const double* p) { return _mm512_load_pd(p); }
-    void store(double* p) const { _mm512_store_pd(p, v); }
-    friend V operator+(V a, V b) { return _mm512_add_pd(a.v, b.v); }
-    friend V operator-(V a, V b) { return _mm512_sub_pd(a.v, b.v); }
-    friend V operator*(V a, V b) { return _mm512_mul_pd(a.v, b.v); }
-    friend V operator/(V a, V b) { return _mm512_div_pd(a.v, b.v); }
-    friend V operator-(V a) { return _mm512_xor_pd(a.v, _mm512_set1_pd(-0.0)); }
-    friend Mask operator<(V a, V b) { return _mm512_cmp_pd_mask(a.v, b.v, _CMP_LT_OQ); }
-    friend Mask operator<=(V a, V b) { return _mm512_cmp_pd_mask(a.v, b.v, _CMP_LE_OQ); }
-    friend Mask operator>(V a, V b) { return _mm512_cmp_pd_mask(a.v, b.v, _CMP_GT_OQ); }
-    friend Mask operator>=(V a, V b) { return _mm512_cmp_pd_mask(a.v, b.v, _CMP_GE_OQ); }
-    friend Mask operator!=(V a, V b) { return _mm512_cmp_pd_mask(a.v, b.v, _CMP_NEQ_UQ); }
+template <int W>
+struct VN {
+    using V = VN;
+    static constexpr int N = W / 8;
+    __m512d v[N];
+    VN() = default;
+    VN(double x) { for (int i = 0; i < N; ++i) v[i] = _mm512_set1_pd(x); }
+    static V load(const double* p) { V r; for (int i = 0; i < N; ++i) r.v[i] = _mm512_load_pd(p + 8 * i); return r; }
+    void store(double* p) const { for (int i = 0; i < N; ++i) _mm512_store_pd(p + 8 * i, v[i]); }
+#define WT_BIN(op, fn) \
+    friend V operator op(const V& a, const V& b) { V r; for (int i = 0; i < N; ++i) r.v[i] = fn(a.v[i], b.v[i]); return r; }
+    WT_BIN(+, _mm512_add_pd) WT_BIN(-, _mm512_sub_pd) WT_BIN(*, _mm512_mul_pd) WT_BIN(/, _mm512_div_pd)
+#undef WT_BIN
+    friend V operator-(const V& a) {
+        V r;
+        for (int i = 0; i < N; ++i) r.v[i] = _mm512_xor_pd(a.v[i], _mm512_set1_pd(-0.0));
+        return r;
+    }
+#define WT_CMP(op, pred) \
+    friend Mask operator op(const V& a, const V& b) { \
+        Mask m = 0; \
+        for (int i = 0; i < N; ++i) m |= static_cast<Mask>(_mm512_cmp_pd_mask(a.v[i], b.v[i], pred)) << (8 * i); \
+        return m; \
+    }
+    WT_CMP(<, _CMP_LT_OQ) WT_CMP(<=, _CMP_LE_OQ) WT_CMP(>, _CMP_GT_OQ) WT_CMP(>=, _CMP_GE_OQ)
+    WT_CMP(!=, _CMP_NEQ_UQ)
+#undef WT_CMP
 };
-inline V sqrt(V a) { return _mm512_sqrt_pd(a.v); }
-inline V abs(V a) { return _mm512_abs_pd(a.v); }
-// min / max with the second operand on NaN, like the ternaries they replace (a < b ? a : b).
-inline V min(V a, V b) { return _mm512_min_pd(a.v, b.v); }
-inline V max(V a, V b) { return _mm512_max_pd(a.v, b.v); }
-inline V select(Mask m, V a, V b) { return _mm512_mask_blend_pd(static_cast<__mmask8>(m), b.v, a.v); }
-inline V fmsub(V a, V b, V c) { return _mm512_fmsub_pd(a.v, b.v, c.v); }  // a * b - c, rounded once
-inline Mask isfinite(V a) {  // |a| < inf, false for NaN
-    return _mm512_cmp_pd_mask(_mm512_abs_pd(a.v), _mm512_set1_pd(INFINITY), _CMP_LT_OQ);
+#define WT_UN(name, expr) \
+    template <int W> inline VN<W> name(const VN<W>& a) { \
+        VN<W> r; \
+        for (int i = 0; i < VN<W>::N; ++i) { const __m512d x = a.v[i]; r.v[i] = expr; } \
+        return r; \
+    }
+WT_UN(sqrt, _mm512_sqrt_pd(x))
+WT_UN(abs, _mm512_abs_pd(x))
+#undef WT_UN
+// min / max give the second operand on NaN, like the ternaries they replace (a < b ? a : b).
+template <int W> inline VN<W> min(const VN<W>& a, const VN<W>& b) {
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm512_min_pd(a.v[i], b.v[i]);
+    return r;
+}
+template <int W> inline VN<W> max(const VN<W>& a, const VN<W>& b) {
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm512_max_pd(a.v[i], b.v[i]);
+    return r;
+}
+template <int W> inline VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i)
+        r.v[i] = _mm512_mask_blend_pd(static_cast<__mmask8>(m >> (8 * i)), b.v[i], a.v[i]);
+    return r;
+}
+template <int W> inline VN<W> fmsub(const VN<W>& a, const VN<W>& b, const VN<W>& c) {  // a * b - c, rounded once
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm512_fmsub_pd(a.v[i], b.v[i], c.v[i]);
+    return r;
+}
+template <int W> inline Mask isfinite(const VN<W>& a) {  // |a| < inf, false for NaN
+    Mask m = 0;
+    for (int i = 0; i < VN<W>::N; ++i)
+        m |= static_cast<Mask>(_mm512_cmp_pd_mask(_mm512_abs_pd(a.v[i]), _mm512_set1_pd(INFINITY), _CMP_LT_OQ)) << (8 * i);
+    return m;
 }
 
 #else
 
-struct V {
-    double v[8];
-    V() = default;
-    V(double x) { for (int k = 0; k < 8; ++k) v[k] = x; }
-    static V load(const double* p) { V r; for (int k = 0; k < 8; ++k) r.v[k] = p[k]; return r; }
-    void store(double* p) const { for (int k = 0; k < 8; ++k) p[k] = v[k]; }
+template <int W>
+struct VN {
+    using V = VN;
+    double v[W];
+    VN() = default;
+    VN(double x) { for (int k = 0; k < W; ++k) v[k] = x; }
+    static V load(const double* p) { V r; for (int k = 0; k < W; ++k) r.v[k] = p[k]; return r; }
+    void store(double* p) const { for (int k = 0; k < W; ++k) p[k] = v[k]; }
 #define WT_BIN(op) \
-    friend V operator op(V a, V b) { V r; for (int k = 0; k < 8; ++k) r.v[k] = a.v[k] op b.v[k]; return r; }
+    friend V operator op(const V& a, const V& b) { V r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] op b.v[k]; return r; }
     WT_BIN(+) WT_BIN(-) WT_BIN(*) WT_BIN(/)
 #undef WT_BIN
-    friend V operator-(V a) { V r; for (int k = 0; k < 8; ++k) r.v[k] = -a.v[k]; return r; }
+    friend V operator-(const V& a) { V r; for (int k = 0; k < W; ++k) r.v[k] = -a.v[k]; return r; }
 #define WT_CMP(op) \
-    friend Mask operator op(V a, V b) { Mask m = 0; for (int k = 0; k < 8; ++k) m |= Mask(a.v[k] op b.v[k]) << k; return m; }
+    friend Mask operator op(const V& a, const V& b) { \
+        Mask m = 0; \
+        for (int k = 0; k < W; ++k) m |= Mask(a.v[k] op b.v[k]) << k; \
+        return m; \
+    }
     WT_CMP(<) WT_CMP(<=) WT_CMP(>) WT_CMP(>=) WT_CMP(!=)
 #undef WT_CMP
 };
-inline V sqrt(V a) { V r; for (int k = 0; k < 8; ++k) r.v[k] = std::sqrt(a.v[k]); return r; }
-inline V abs(V a) { V r; for (int k = 0; k < 8; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
-inline V min(V a, V b) { V r; for (int k = 0; k < 8; ++k) r.v[k] = a.v[k] < b.v[k] ? a.v[k] : b.v[k]; return r; }
-inline V max(V a, V b) { V r; for (int k = 0; k < 8; ++k) r.v[k] = a.v[k] > b.v[k] ? a.v[k] : b.v[k]; return r; }
-inline V select(Mask m, V a, V b) { V r; for (int k = 0; k < 8; ++k) r.v[k] = (m >> k) & 1u ? a.v[k] : b.v[k]; return r; }
-inline V fmsub(V a, V b, V c) { V r; for (int k = 0; k < 8; ++k) r.v[k] = std::fma(a.v[k], b.v[k], -c.v[k]); return r; }
-inline Mask isfinite(V a) { Mask m = 0; for (int k = 0; k < 8; ++k) m |= Mask(std::isfinite(a.v[k])) << k; return m; }
+template <int W> inline VN<W> sqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::sqrt(a.v[k]); return r; }
+template <int W> inline VN<W> abs(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
+template <int W> inline VN<W> min(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] < b.v[k] ? a.v[k] : b.v[k]; return r; }
+template <int W> inline VN<W> max(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] > b.v[k] ? a.v[k] : b.v[k]; return r; }
+template <int W> inline VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
+    VN<W> r;
+    for (int k = 0; k < W; ++k) r.v[k] = (m >> k) & 1u ? a.v[k] : b.v[k];
+    return r;
+}
+template <int W> inline VN<W> fmsub(const VN<W>& a, const VN<W>& b, const VN<W>& c) {
+    VN<W> r;
+    for (int k = 0; k < W; ++k) r.v[k] = std::fma(a.v[k], b.v[k], -c.v[k]);
+    return r;
+}
+template <int W> inline Mask isfinite(const VN<W>& a) {
+    Mask m = 0;
+    for (int k = 0; k < W; ++k) m |= Mask(std::isfinite(a.v[k])) << k;
+    return m;
+}
 
 #endif
 
-struct V3 {
+using V = VN<kWidth>;
+
+template <int W>
+struct V3N {
+    using V = VN<W>;
+    using V3 = V3N;
     V x, y, z;
-    V3() = default;
-    V3(V a, V b, V c) : x(a), y(b), z(c) {}
+    V3N() = default;
+    V3N(V a, V b, V c) : x(a), y(b), z(c) {}
     static V3 load(const double* a, const double* b, const double* c) { return {V::load(a), V::load(b), V::load(c)}; }
     static V3 splat(double a, double b, double c) { return {V(a), V(b), V(c)}; }
     void store(double* a, double* b, double* c) const { x.store(a); y.store(b); z.store(c); }
@@ -85,10 +150,13 @@ struct V3 {
     friend V3 operator*(const V3& a, const V3& b) { return {a.x * b.x, a.y * b.y, a.z * b.z}; }
     friend V3 operator*(const V3& a, V s) { return {a.x * s, a.y * s, a.z * s}; }
 };
-inline V dot(const V3& a, const V3& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-inline V3 cross(const V3& a, const V3& b) {
+template <int W> inline VN<W> dot(const V3N<W>& a, const V3N<W>& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+template <int W> inline V3N<W> cross(const V3N<W>& a, const V3N<W>& b) {
     return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
-inline V3 select(Mask m, const V3& a, const V3& b) { return {select(m, a.x, b.x), select(m, a.y, b.y), select(m, a.z, b.z)}; }
+template <int W> inline V3N<W> select(Mask m, const V3N<W>& a, const V3N<W>& b) {
+    return {select(m, a.x, b.x), select(m, a.y, b.y), select(m, a.z, b.z)};
+}
+using V3 = V3N<kWidth>;
 
 }  // namespace wt
