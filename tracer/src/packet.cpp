@@ -5,6 +5,9 @@
 namespace wt {
 namespace {
 
+// The tests run once per node or primitive visited: always inline them into the traversal loop.
+#define WT_HOT inline __attribute__((always_inline))
+
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // Slab test of one box against every lane; returns the lanes that may hit it before tmax. Each slab is
@@ -12,7 +15,7 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // |o| + |lo| along an axis, is covered by the 1e-12 relative padding of every box and by the far end's
 // widening by 1e-12 of t, so the test stays conservative: a grazing hit is never lost.
 template <int W>
-inline Mask box_mask(const Aabb& bx, const V3N<W>& inv, const V3N<W>& oi, VN<W> tmax) {
+WT_HOT Mask box_mask(const Aabb& bx, const V3N<W>& inv, const V3N<W>& oi, VN<W> tmax) {
     using V = VN<W>;
     V t0 = fmsub(V(bx.lo.x), inv.x, oi.x), t1 = fmsub(V(bx.hi.x), inv.x, oi.x);
     V lo = max(V(0.0), min(t0, t1)), hi = max(t0, t1);
@@ -26,7 +29,7 @@ inline Mask box_mask(const Aabb& bx, const V3N<W>& inv, const V3N<W>& oi, VN<W> 
 
 // Each test returns t per lane, +inf for a miss; the rules are in geometry.h.
 template <int W>
-inline VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
+WT_HOT VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
     using V = VN<W>;
     using V3 = V3N<W>;
     const V3 f = o - V3::splat(s.c.x, s.c.y, s.c.z);
@@ -44,7 +47,7 @@ inline VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
 }
 
 template <int W>
-inline VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, VN<W>& ua, VN<W>& ub) {
+WT_HOT VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, VN<W>& ua, VN<W>& ub) {
     using V = VN<W>;
     using V3 = V3N<W>;
     const V3 n = V3::splat(r.n.x, r.n.y, r.n.z), c = V3::splat(r.c.x, r.c.y, r.c.z);
@@ -60,7 +63,7 @@ inline VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, VN<W>& ua, 
 }
 
 template <int W>
-inline VN<W> triangle_t(const Triangle& tri, const V3N<W>& o, const V3N<W>& d) {
+WT_HOT VN<W> triangle_t(const Triangle& tri, const V3N<W>& o, const V3N<W>& d) {
     using V = VN<W>;
     using V3 = V3N<W>;
     const V3 e1 = V3::splat(tri.e1.x, tri.e1.y, tri.e1.z), e2 = V3::splat(tri.e2.x, tri.e2.y, tri.e2.z);
