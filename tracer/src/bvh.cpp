@@ -5,6 +5,24 @@
 
 namespace wt {
 
+namespace {
+float round_down(double x) {
+    float f = static_cast<float>(x);
+    return static_cast<double>(f) > x ? std::nextafter(f, -std::numeric_limits<float>::infinity()) : f;
+}
+float round_up(double x) {
+    float f = static_cast<float>(x);
+    return static_cast<double>(f) < x ? std::nextafter(f, std::numeric_limits<float>::infinity()) : f;
+}
+}  // namespace
+
+void BvhNode::set_box(const Aabb& b) {
+    for (int i = 0; i < 3; ++i) {
+        lo[i] = round_down(b.lo[i]);  // -inf and +inf of an empty box stay infinite
+        hi[i] = round_up(b.hi[i]);
+    }
+}
+
 Aabb Bvh::bounds(const Prim& p) const {
     Aabb b;
     switch (p.kind) {
@@ -51,7 +69,9 @@ void Bvh::build() {
     std::vector<Prim> ordered;
     ordered.reserve(n);
     if (n == 0) {
-        nodes.push_back(BvhNode{Aabb{}, 0, 0, 0});
+        nodes.push_back(BvhNode{});
+    nodes.back().count = 0;
+        nodes.back().set_box(Aabb{});  // empty: no ray enters it
     } else {
         build_rec(ids, boxes, cents, 0, n, ordered, 0);
     }
@@ -64,12 +84,13 @@ uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, st
     constexpr uint32_t kLeafMax = 4;
     const uint32_t node_index = static_cast<uint32_t>(nodes.size());
     nodes.push_back(BvhNode{});
+    nodes.back().count = 0;
     Aabb box, cbox;
     for (uint32_t i = begin; i < end; ++i) {
         box.grow(boxes[ids[i]]);
         cbox.grow(cents[ids[i]]);
     }
-    nodes[node_index].box = box;
+    nodes[node_index].set_box(box);
     const uint32_t count = end - begin;
 
     auto make_leaf = [&]() {

@@ -26,11 +26,15 @@ struct Hit {
     double a, b;    // rectangle local coordinates
 };
 
-struct BvhNode {
-    Aabb box;
+// 32 bytes, two to a cache line. The box is single precision, rounded outwards from the double box, so
+// it still contains the primitive; the traversal's float slab test accounts for its own rounding.
+struct alignas(32) BvhNode {
+    float lo[3], hi[3];
     uint32_t first;  // leaf: first prim; inner: index of the second child (the first follows the node)
     uint16_t count;  // leaf: prim count; 0 for inner nodes
     uint8_t axis;
+    uint8_t unused;
+    void set_box(const Aabb& b);
 };
 
 class Bvh {

@@ -10,20 +10,44 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-// Slab test of one box against every lane; returns the lanes that may hit it before tmax. Each slab is
-// one fused multiply-subtract, lo * inv - o * inv (oi holds o * inv). Its rounding error, about 1e-16 of
-// |o| + |lo| along an axis, is covered by the 1e-12 relative padding of every box and by the far end's
-// widening by 1e-12 of t, so the test stays conservative: a grazing hit is never lost.
+// The box tests run in single precision (boxes are floats, rounded outwards), on a float copy of each
+// lane's ray: inverse direction inv, and oi = o * inv, so a slab is one fused b * inv - oi. Error bound:
+// with u = 2^-24, the computed t of a slab differs from the exact one by at most about 4u |t| (rounding
+// of inv, oi and the fused result) plus u |o . inv| per axis (the rounding of oi). The interval is widened
+// by a relative kRelSlack on both ends and by the absolute slack 2^-21 (|oix| + |oiy| + |oiz|) per lane:
+// margins of 4 to 8 over the bound, so a ray that meets the double-precision box always passes. Far from
+// the origin the slack grows with |o| and boxes are entered a little more often; never missed.
+constexpr float kRelSlack = 1.0f / (1 << 20);
+
+// The float copy of lanes off .. off + W - 1: inv, inv, inv, oi, oi, oi, slack.
 template <int W>
-WT_HOT Mask box_mask(const Aabb& bx, const V3N<W>& inv, const V3N<W>& oi, VN<W> tmax) {
+void float_rays(const Packet& p, int off, VF<W>* r) {
     using V = VN<W>;
-    V t0 = fmsub(V(bx.lo.x), inv.x, oi.x), t1 = fmsub(V(bx.hi.x), inv.x, oi.x);
-    V lo = max(V(0.0), min(t0, t1)), hi = max(t0, t1);
-    t0 = fmsub(V(bx.lo.y), inv.y, oi.y); t1 = fmsub(V(bx.hi.y), inv.y, oi.y);
+    V ab(0.0);
+    const double* o[3] = {p.ox + off, p.oy + off, p.oz + off};
+    const double* inv[3] = {p.ix + off, p.iy + off, p.iz + off};
+    for (int a = 0; a < 3; ++a) {
+        // |inv| >= 1 for unit directions; clamp the huge stand-ins for 1/0 to float range.
+        r[a] = float_nearest(min(max(V::load(inv[a]), V(-1e30)), V(1e30)));
+        const V oi = V::load(o[a]) * to_double(r[a]);
+        r[3 + a] = float_nearest(oi);
+        ab = ab + abs(oi);
+    }
+    r[6] = float_up(ab * V(1.0 / (1 << 21)));
+}
+
+// Slab test of one box against every lane; returns the lanes that may hit it before tmax.
+template <int W>
+WT_HOT Mask box_mask(const BvhNode& nd, const VF<W>* r, VF<W> tmax) {
+    using F = VF<W>;
+    F t0 = fmsub(F(nd.lo[0]), r[0], r[3]), t1 = fmsub(F(nd.hi[0]), r[0], r[3]);
+    F lo = max(F(0.0f), min(t0, t1)), hi = max(t0, t1);
+    t0 = fmsub(F(nd.lo[1]), r[1], r[4]); t1 = fmsub(F(nd.hi[1]), r[1], r[4]);
     lo = max(lo, min(t0, t1)); hi = min(hi, max(t0, t1));
-    t0 = fmsub(V(bx.lo.z), inv.z, oi.z); t1 = fmsub(V(bx.hi.z), inv.z, oi.z);
+    t0 = fmsub(F(nd.lo[2]), r[2], r[5]); t1 = fmsub(F(nd.hi[2]), r[2], r[5]);
     lo = max(lo, min(t0, t1)); hi = min(hi, max(t0, t1));
-    hi = min(hi * V(1 + 1e-12), tmax);
+    lo = fmsub(lo, F(1 - kRelSlack), r[6]);
+    hi = min(fmadd(hi, F(1 + kRelSlack), r[6]), tmax);
     return lo <= hi;
 }
 
@@ -95,15 +119,16 @@ Mask traverse(const Bvh& bvh, Packet& p, int off) {
     double *ox = p.ox + off, *oy = p.oy + off, *oz = p.oz + off, *dx = p.dx + off, *dy = p.dy + off,
            *dz = p.dz + off;
     // Only what the box tests need stays in registers; the primitive tests reload origins and directions.
-    const V3 inv = V3::load(p.ix + off, p.iy + off, p.iz + off);
-    const V3 oi = V3::load(ox, oy, oz) * inv;
+    VF<W> r[7];
+    float_rays<W>(p, off, r);
     V tmax = V::load(p.tmax + off);
+    VF<W> tmax_f = float_up(tmax);
     uint32_t stack[kMaxBvhDepth];
     int sp = 0;
     uint32_t node = 0;
     while (true) {
         const BvhNode& nd = bvh.nodes[node];
-        const Mask m = box_mask<W>(nd.box, inv, oi, tmax) & live;
+        const Mask m = box_mask<W>(nd, r, tmax_f) & live;
         if (m) {
             if (nd.count == 0) {
                 uint32_t first = node + 1, second = nd.first;
@@ -128,13 +153,14 @@ Mask traverse(const Bvh& bvh, Packet& p, int off) {
                 if (!closer) continue;
                 hit |= closer;
                 if (AnyHit) {
-                    tmax = select(closer, V(-1.0), tmax);
+                    tmax = select(closer, V(-1.0), tmax);  // live drops these lanes below
                 } else {
                     tmax = select(closer, t, tmax);
                     if (pr.kind == PrimKind::Rect) {
                         select(closer, ua, V::load(p.a + off)).store(p.a + off);
                         select(closer, ub, V::load(p.b + off)).store(p.b + off);
                     }
+                    tmax_f = float_up(tmax);
                     for (Mask b = closer; b; b &= b - 1) p.prim[off + __builtin_ctz(b)] = static_cast<int32_t>(i);
                 }
             }
@@ -150,18 +176,10 @@ Mask traverse(const Bvh& bvh, Packet& p, int off) {
     return hit << off;
 }
 
-// Small trees are traced 16 lanes at a time: few nodes, and a wide packet hides the latency of each.
-// Deeper trees (meshes) go 8 lanes at a time, twice: there the box tests' throughput is the limit, and a
-// half-packet whose rays have all finished stops early.
-constexpr uint32_t kWideNodeLimit = 64;
-
 template <bool AnyHit>
 Mask trace_packet(const Bvh& bvh, Packet& p) {
     if (bvh.prims.empty()) return 0;
-    if (kLanes == 8 || bvh.nodes.size() <= kWideNodeLimit) return traverse<AnyHit, kLanes>(bvh, p, 0);
-    Mask hit = 0;
-    for (int off = 0; off < kLanes; off += 8) hit |= traverse<AnyHit, 8>(bvh, p, off);
-    return hit;
+    return traverse<AnyHit, kLanes>(bvh, p, 0);
 }
 
 }  // namespace

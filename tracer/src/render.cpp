@@ -24,27 +24,22 @@ namespace {
 constexpr double kInvPi = 0.31830988618379067154;
 constexpr int kTile = 16;
 
-// PCG32 (O'Neill), seeded per pixel so that every pixel's samples are independent of thread scheduling.
-struct Pcg32 {
-    uint64_t state, inc;
-    Pcg32(uint64_t seed, uint64_t stream) : state(0), inc((stream << 1u) | 1u) {
-        next(); state += seed; next();
-    }
-    uint32_t next() {
-        uint64_t old = state;
-        state = old * 6364136223846793005ULL + inc;
-        uint32_t xs = static_cast<uint32_t>(((old >> 18u) ^ old) >> 27u);
-        uint32_t rot = static_cast<uint32_t>(old >> 59u);
-        return (xs >> rot) | (xs << ((-rot) & 31));
-    }
-    double uniform() { return next() * (1.0 / 4294967296.0); }  // [0, 1)
-};
-
 inline uint64_t mix64(uint64_t x) {  // splitmix64 finaliser
     x += 0x9E3779B97F4A7C15ULL;
     x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
     x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
     return x ^ (x >> 31);
+}
+
+// The n-th output of a SplitMix64 generator (Steele, Lea and Flood) seeded with the pixel's key, as a
+// uniform double in [0, 1). Each pixel has its own generator, so samples do not depend on scheduling; and
+// reading it by counter rather than stepping it makes the lanes of a packet independent (they vectorise).
+inline double uniform(uint64_t key, uint64_t n) {
+    uint64_t z = key + (n + 1) * 0x9E3779B97F4A7C15ULL;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    z ^= z >> 31;
+    return static_cast<double>(z >> 11) * 0x1.0p-53;
 }
 
 // A packet of rays with the weight each carries: the product of the specular weights from the camera.
@@ -237,7 +232,7 @@ struct TileTracer {
         double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, refl = 0, refr = 0, occ = 0;
     };
     std::vector<PixelSums> sums;
-    std::vector<Pcg32> rngs;
+    std::vector<uint64_t> keys;  // per pixel of the tile: its generator's seed
 
     void render_tile(int x0, int y0, int x1, int y1, const Outputs& out) {
         const Settings& st = s.settings;
@@ -246,10 +241,10 @@ struct TileTracer {
         const int k = static_cast<int>(std::lround(std::sqrt(static_cast<double>(spp))));
         const bool square = k * k == spp;
         sums.assign(npix, PixelSums{});
-        rngs.clear();
+        keys.resize(npix);
         for (int j = 0; j < npix; ++j) {
             const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * c.width + (x0 + j % tw);
-            rngs.emplace_back(mix64(st.seed ^ mix64(pix)), mix64(pix + 0x51ED));
+            keys[j] = mix64(st.seed ^ mix64(pix));
         }
         const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
         // Samples in pixel-major order, kLanes at a time: a packet is the samples of one pixel (or of a few
@@ -265,14 +260,14 @@ struct TileTracer {
         int lane_pixel[kLanes], lane_sample[kLanes];
         for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
             const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
+            alignas(64) uint64_t key[kLanes], ctr[kLanes];
             for (int l = 0; l < n; ++l) {
-                // Centres: Mitsuba's unjittered stratified points; jittered: a uniform point in the stratum.
-                const double u = st.jittered ? rngs[j].uniform() : 0.5;
-                const double v = st.jittered ? rngs[j].uniform() : 0.5;
-                fx[l] = strata ? si + u : u;
-                fy[l] = strata ? sj + v : v;
+                fx[l] = si;
+                fy[l] = sj;
                 px[l] = x0 + xx;
                 py[l] = y0 + yy;
+                key[l] = keys[j];
+                ctr[l] = 2 * static_cast<uint64_t>(i);
                 lane_pixel[l] = j;
                 lane_sample[l] = i;
                 if (++si == k) { si = 0; ++sj; }
@@ -281,6 +276,17 @@ struct TileTracer {
                     ++j;
                     if (++xx == tw) { xx = 0; ++yy; }
                 }
+            }
+            // Centres: Mitsuba's unjittered stratified points; jittered: a uniform point in the stratum, or
+            // anywhere in the pixel when spp is not a square.
+            if (st.jittered) {
+                for (int l = 0; l < n; ++l) {
+                    const double u = uniform(key[l], ctr[l]), v = uniform(key[l], ctr[l] + 1);
+                    fx[l] = strata ? fx[l] + u : u;
+                    fy[l] = strata ? fy[l] + v : v;
+                }
+            } else {
+                for (int l = 0; l < n; ++l) { fx[l] += 0.5; fy[l] += 0.5; }
             }
             for (int l = n; l < kLanes; ++l) { px[l] = px[0]; py[l] = py[0]; fx[l] = fx[0]; fy[l] = fy[0]; }
             (V::load(px) + V::load(fx) / strata_side).store(px);
@@ -309,19 +315,45 @@ struct TileTracer {
                 counts.nonfinite += popcount(cam.p.active & ~finite);
                 select(finite, L, V3::splat(0, 0, 0)).store(acc.L[0], acc.L[1], acc.L[2]);
             }
-            for (int l = 0; l < n; ++l) {
-                const double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};
-                PixelSums& ps = sums[lane_pixel[l]];
-                for (int ch = 0; ch < 3; ++ch) { ps.sum[ch] += L[ch]; ps.sum2[ch] += L[ch] * L[ch]; }
-                ps.refl += (acc.reflection >> l) & 1u;
-                ps.refr += (acc.refraction >> l) & 1u;
-                ps.occ += acc.occluded[l];
-                if (lane_sample[l] == 0) {
-                    const int jj = lane_pixel[l];
-                    const size_t pix = static_cast<size_t>(y0 + jj / tw) * c.width + (x0 + jj % tw);
-                    out.shape_id[pix] = acc.shape[l];
-                    out.material[pix] = acc.material[l];
+            // Into the pixels' sums: lanes come in runs of one pixel; a short packet or many runs go lane by
+            // lane, otherwise a run is summed in one vector reduction.
+            const int runs = lane_pixel[n - 1] - lane_pixel[0] + 1;
+            if (runs <= 2) {
+                const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
+                const V3 L2 = L * L;
+                for (int run = 0; run < runs; ++run) {
+                    const int jj = lane_pixel[0] + run;
+                    Mask m = 0;
+                    for (int l = 0; l < n; ++l) m |= static_cast<Mask>(lane_pixel[l] == jj) << l;
+                    PixelSums& ps = sums[jj];
+                    ps.sum[0] += reduce_add(select(m, L.x, V(0.0)));
+                    ps.sum[1] += reduce_add(select(m, L.y, V(0.0)));
+                    ps.sum[2] += reduce_add(select(m, L.z, V(0.0)));
+                    ps.sum2[0] += reduce_add(select(m, L2.x, V(0.0)));
+                    ps.sum2[1] += reduce_add(select(m, L2.y, V(0.0)));
+                    ps.sum2[2] += reduce_add(select(m, L2.z, V(0.0)));
+                    ps.refl += popcount(acc.reflection & m);
+                    ps.refr += popcount(acc.refraction & m);
+                    int occ = 0;
+                    for (int l = 0; l < n; ++l) occ += (m >> l) & 1u ? acc.occluded[l] : 0;
+                    ps.occ += occ;
                 }
+            } else {
+                for (int l = 0; l < n; ++l) {
+                    const double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};
+                    PixelSums& ps = sums[lane_pixel[l]];
+                    for (int ch = 0; ch < 3; ++ch) { ps.sum[ch] += L[ch]; ps.sum2[ch] += L[ch] * L[ch]; }
+                    ps.refl += (acc.reflection >> l) & 1u;
+                    ps.refr += (acc.refraction >> l) & 1u;
+                    ps.occ += acc.occluded[l];
+                }
+            }
+            for (int l = 0; l < n; ++l) {
+                if (lane_sample[l] != 0) continue;  // a pixel's AOVs are its first sample's
+                const int jj = lane_pixel[l];
+                const size_t pix = static_cast<size_t>(y0 + jj / tw) * c.width + (x0 + jj % tw);
+                out.shape_id[pix] = acc.shape[l];
+                out.material[pix] = acc.material[l];
             }
         }
         for (int jj = 0; jj < npix; ++jj) {

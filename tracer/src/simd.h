@@ -75,6 +75,11 @@ template <int W> inline VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
         r.v[i] = _mm512_mask_blend_pd(static_cast<__mmask8>(m >> (8 * i)), b.v[i], a.v[i]);
     return r;
 }
+template <int W> inline double reduce_add(const VN<W>& a) {
+    __m512d s = a.v[0];
+    for (int i = 1; i < VN<W>::N; ++i) s = _mm512_add_pd(s, a.v[i]);
+    return _mm512_reduce_add_pd(s);
+}
 template <int W> inline VN<W> fmsub(const VN<W>& a, const VN<W>& b, const VN<W>& c) {  // a * b - c, rounded once
     VN<W> r;
     for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm512_fmsub_pd(a.v[i], b.v[i], c.v[i]);
@@ -120,6 +125,11 @@ template <int W> inline VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
     for (int k = 0; k < W; ++k) r.v[k] = (m >> k) & 1u ? a.v[k] : b.v[k];
     return r;
 }
+template <int W> inline double reduce_add(const VN<W>& a) {
+    double s = 0;
+    for (int k = 0; k < W; ++k) s += a.v[k];
+    return s;
+}
 template <int W> inline VN<W> fmsub(const VN<W>& a, const VN<W>& b, const VN<W>& c) {
     VN<W> r;
     for (int k = 0; k < W; ++k) r.v[k] = std::fma(a.v[k], b.v[k], -c.v[k]);
@@ -134,6 +144,96 @@ template <int W> inline Mask isfinite(const VN<W>& a) {
 #endif
 
 using V = VN<kWidth>;
+
+// Single-precision lanes for the BVH's box tests (boxes are stored as floats): W = 8 or 16 floats, one
+// register with AVX-512 (its 256-bit form needs AVX512VL, as on every AVX-512 chip of this decade).
+template <int W> struct VF;
+
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+template <> struct VF<16> {
+    __m512 v;
+    VF() = default;
+    VF(__m512 x) : v(x) {}
+    VF(float x) : v(_mm512_set1_ps(x)) {}
+    static VF load(const float* p) { return _mm512_load_ps(p); }
+    friend VF operator*(VF a, VF b) { return _mm512_mul_ps(a.v, b.v); }
+    friend Mask operator<=(VF a, VF b) { return _mm512_cmp_ps_mask(a.v, b.v, _CMP_LE_OQ); }
+    friend VF min(VF a, VF b) { return _mm512_min_ps(a.v, b.v); }
+    friend VF max(VF a, VF b) { return _mm512_max_ps(a.v, b.v); }
+    friend VF fmsub(VF a, VF b, VF c) { return _mm512_fmsub_ps(a.v, b.v, c.v); }
+    friend VF fmadd(VF a, VF b, VF c) { return _mm512_fmadd_ps(a.v, b.v, c.v); }
+};
+template <> struct VF<8> {
+    __m256 v;
+    VF() = default;
+    VF(__m256 x) : v(x) {}
+    VF(float x) : v(_mm256_set1_ps(x)) {}
+    static VF load(const float* p) { return _mm256_load_ps(p); }
+    friend VF operator*(VF a, VF b) { return _mm256_mul_ps(a.v, b.v); }
+    friend Mask operator<=(VF a, VF b) { return _mm256_cmp_ps_mask(a.v, b.v, _CMP_LE_OQ); }
+    friend VF min(VF a, VF b) { return _mm256_min_ps(a.v, b.v); }
+    friend VF max(VF a, VF b) { return _mm256_max_ps(a.v, b.v); }
+    friend VF fmsub(VF a, VF b, VF c) { return _mm256_fmsub_ps(a.v, b.v, c.v); }
+    friend VF fmadd(VF a, VF b, VF c) { return _mm256_fmadd_ps(a.v, b.v, c.v); }
+};
+// Double to float lanes, rounded to nearest or upwards (the smallest float >= x), and back (exact).
+template <int R>
+inline __m256 cvt8(__m512d x) { return _mm512_cvt_roundpd_ps(x, R | _MM_FROUND_NO_EXC); }
+template <int R, int W> inline VF<W> to_float(const VN<W>& x);
+template <> inline VF<8> to_float<_MM_FROUND_TO_NEAREST_INT, 8>(const VN<8>& x) { return cvt8<_MM_FROUND_TO_NEAREST_INT>(x.v[0]); }
+template <> inline VF<8> to_float<_MM_FROUND_TO_POS_INF, 8>(const VN<8>& x) { return cvt8<_MM_FROUND_TO_POS_INF>(x.v[0]); }
+template <> inline VF<16> to_float<_MM_FROUND_TO_NEAREST_INT, 16>(const VN<16>& x) {
+    return _mm512_insertf32x8(_mm512_castps256_ps512(cvt8<_MM_FROUND_TO_NEAREST_INT>(x.v[0])),
+                              cvt8<_MM_FROUND_TO_NEAREST_INT>(x.v[1]), 1);
+}
+template <> inline VF<16> to_float<_MM_FROUND_TO_POS_INF, 16>(const VN<16>& x) {
+    return _mm512_insertf32x8(_mm512_castps256_ps512(cvt8<_MM_FROUND_TO_POS_INF>(x.v[0])),
+                              cvt8<_MM_FROUND_TO_POS_INF>(x.v[1]), 1);
+}
+template <int W> inline VF<W> float_nearest(const VN<W>& x) { return to_float<_MM_FROUND_TO_NEAREST_INT, W>(x); }
+template <int W> inline VF<W> float_up(const VN<W>& x) { return to_float<_MM_FROUND_TO_POS_INF, W>(x); }
+inline VN<8> to_double(const VF<8>& x) { VN<8> r; r.v[0] = _mm512_cvtps_pd(x.v); return r; }
+inline VN<16> to_double(const VF<16>& x) {
+    VN<16> r;
+    r.v[0] = _mm512_cvtps_pd(_mm512_castps512_ps256(x.v));
+    r.v[1] = _mm512_cvtps_pd(_mm512_extractf32x8_ps(x.v, 1));
+    return r;
+}
+#else
+template <int W> struct VF {
+    float v[W];
+    VF() = default;
+    VF(float x) { for (int k = 0; k < W; ++k) v[k] = x; }
+    static VF load(const float* p) { VF r; for (int k = 0; k < W; ++k) r.v[k] = p[k]; return r; }
+#define WT_F(name, expr) \
+    friend VF name(VF a, VF b) { VF r; for (int k = 0; k < W; ++k) r.v[k] = expr; return r; }
+    WT_F(operator*, a.v[k] * b.v[k])
+    WT_F(min, a.v[k] < b.v[k] ? a.v[k] : b.v[k])
+    WT_F(max, a.v[k] > b.v[k] ? a.v[k] : b.v[k])
+#undef WT_F
+    friend Mask operator<=(VF a, VF b) { Mask m = 0; for (int k = 0; k < W; ++k) m |= Mask(a.v[k] <= b.v[k]) << k; return m; }
+    friend VF fmsub(VF a, VF b, VF c) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fma(a.v[k], b.v[k], -c.v[k]); return r; }
+    friend VF fmadd(VF a, VF b, VF c) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fma(a.v[k], b.v[k], c.v[k]); return r; }
+};
+template <int W> inline VF<W> float_nearest(const VN<W>& x) {
+    VF<W> r;
+    for (int k = 0; k < W; ++k) r.v[k] = static_cast<float>(x.v[k]);
+    return r;
+}
+template <int W> inline VF<W> float_up(const VN<W>& x) {
+    VF<W> r;
+    for (int k = 0; k < W; ++k) {
+        const float f = static_cast<float>(x.v[k]);
+        r.v[k] = static_cast<double>(f) < x.v[k] ? std::nextafter(f, INFINITY) : f;
+    }
+    return r;
+}
+template <int W> inline VN<W> to_double(const VF<W>& x) {
+    VN<W> r;
+    for (int k = 0; k < W; ++k) r.v[k] = x.v[k];
+    return r;
+}
+#endif
 
 template <int W>
 struct V3N {
