@@ -12,23 +12,28 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // The box tests run in single precision (boxes are floats, rounded outwards), on a float copy of each
 // lane's ray: inverse direction inv, and oi = o * inv, so a slab is one fused b * inv - oi. Error bound:
-// with u = 2^-24, the computed t of a slab differs from the exact one by at most about 4u |t| (rounding
-// of inv, oi and the fused result) plus u |o . inv| per axis (the rounding of oi). The interval is widened
+// with u = 2^-24, the computed t of a slab differs from the exact one by at most about 3u |t| (rounding
+// of inv and of the fused result) plus u |o . inv| per axis (the rounding of oi). The interval is widened
 // by a relative kRelSlack on both ends and by the absolute slack 2^-21 (|oix| + |oiy| + |oiz|) per lane:
 // margins of 4 to 8 over the bound, so a ray that meets the double-precision box always passes. Far from
 // the origin the slack grows with |o| and boxes are entered a little more often; never missed.
 constexpr float kRelSlack = 1.0f / (1 << 20);
 
-// The float copy of lanes off .. off + W - 1: inv, inv, inv, oi, oi, oi, slack.
+// The float copy of lanes off .. off + W - 1: inv, inv, inv, oi, oi, oi, slack. The inverse direction is
+// taken in float (rounding of d, then of 1 / d: within 2u of 1 / d). A component below 1e-30 (zero, for
+// an axis-parallel ray) is replaced by +-1e-30, whose huge inverse keeps the slab test exact in effect:
+// the slab is then either crossed everywhere or nowhere.
 template <int W>
 void float_rays(const Packet& p, int off, VF<W>* r) {
     using V = VN<W>;
+    using F = VF<W>;
     V ab(0.0);
     const double* o[3] = {p.ox + off, p.oy + off, p.oz + off};
-    const double* inv[3] = {p.ix + off, p.iy + off, p.iz + off};
+    const double* d[3] = {p.dx + off, p.dy + off, p.dz + off};
     for (int a = 0; a < 3; ++a) {
-        // |inv| >= 1 for unit directions; clamp the huge stand-ins for 1/0 to float range.
-        r[a] = float_nearest(min(max(V::load(inv[a]), V(-1e30)), V(1e30)));
+        F df = float_nearest(V::load(d[a]));
+        df = select(abs(df) < F(1e-30f), select(df < F(0.0f), F(-1e-30f), F(1e-30f)), df);
+        r[a] = F(1.0f) / df;
         const V oi = V::load(o[a]) * to_double(r[a]);
         r[3 + a] = float_nearest(oi);
         ab = ab + abs(oi);

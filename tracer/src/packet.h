@@ -1,5 +1,6 @@
-// Packets of kLanes rays intersected together, one SIMD value per coordinate (simd.h: AVX-512 holds 8
-// doubles); the math and its tolerances are those of geometry.h.
+// Packets of kLanes rays intersected together, one SIMD value per coordinate (simd.h). Rays and
+// primitive tests are double precision, with the tolerances of geometry.h; BVH boxes are tested in single
+// precision, conservatively (packet.cpp).
 #pragma once
 #include "bvh.h"
 #include "simd.h"
@@ -11,17 +12,13 @@ constexpr int kLanes = kWidth;
 struct alignas(64) Packet {
     double ox[kLanes], oy[kLanes], oz[kLanes];
     double dx[kLanes], dy[kLanes], dz[kLanes];
-    double ix[kLanes], iy[kLanes], iz[kLanes];  // safe inverse directions for slab tests
     double tmax[kLanes];
     double a[kLanes], b[kLanes];  // rectangle local coordinates of the closest hit
     int32_t prim[kLanes];         // closest hit so far, -1 for none
     unsigned active = 0;          // lanes that carry a ray; the others are never hit
 
     // Readies the packet for traversal: inactive lanes get a harmless ray with tmax = -1 (their data may be
-    // stale), the inverse directions of all lanes are computed at once (one vector division instead of
-    // three scalar ones per ray), and the hit records are reset. A zero direction component would give
-    // 0 * inf = NaN in the slab test; a huge finite inverse gives the right answer (the slab is either
-    // always or never crossed).
+    // stale), and the hit records are reset.
     void finish() {
         for (int k = 0; k < kLanes; ++k) {
             const bool on = (active >> k) & 1u;
@@ -30,9 +27,6 @@ struct alignas(64) Packet {
             tmax[k] = on ? tmax[k] : -1.0;
         }
         for (int k = 0; k < kLanes; ++k) {
-            ix[k] = std::fabs(dx[k]) < 1e-300 ? std::copysign(1e300, dx[k]) : 1.0 / dx[k];
-            iy[k] = std::fabs(dy[k]) < 1e-300 ? std::copysign(1e300, dy[k]) : 1.0 / dy[k];
-            iz[k] = std::fabs(dz[k]) < 1e-300 ? std::copysign(1e300, dz[k]) : 1.0 / dz[k];
             prim[k] = -1;
             a[k] = b[k] = 0;
         }

@@ -162,6 +162,10 @@ template <> struct VF<16> {
     friend VF max(VF a, VF b) { return _mm512_max_ps(a.v, b.v); }
     friend VF fmsub(VF a, VF b, VF c) { return _mm512_fmsub_ps(a.v, b.v, c.v); }
     friend VF fmadd(VF a, VF b, VF c) { return _mm512_fmadd_ps(a.v, b.v, c.v); }
+    friend VF operator/(VF a, VF b) { return _mm512_div_ps(a.v, b.v); }
+    friend Mask operator<(VF a, VF b) { return _mm512_cmp_ps_mask(a.v, b.v, _CMP_LT_OQ); }
+    friend VF abs(VF a) { return _mm512_andnot_ps(_mm512_set1_ps(-0.0f), a.v); }
+    friend VF select(Mask m, VF a, VF b) { return _mm512_mask_blend_ps(static_cast<__mmask16>(m), b.v, a.v); }
 };
 template <> struct VF<8> {
     __m256 v;
@@ -175,6 +179,10 @@ template <> struct VF<8> {
     friend VF max(VF a, VF b) { return _mm256_max_ps(a.v, b.v); }
     friend VF fmsub(VF a, VF b, VF c) { return _mm256_fmsub_ps(a.v, b.v, c.v); }
     friend VF fmadd(VF a, VF b, VF c) { return _mm256_fmadd_ps(a.v, b.v, c.v); }
+    friend VF operator/(VF a, VF b) { return _mm256_div_ps(a.v, b.v); }
+    friend Mask operator<(VF a, VF b) { return _mm256_cmp_ps_mask(a.v, b.v, _CMP_LT_OQ); }
+    friend VF abs(VF a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.v); }
+    friend VF select(Mask m, VF a, VF b) { return _mm256_mask_blend_ps(static_cast<__mmask8>(m), b.v, a.v); }
 };
 // Double to float lanes, rounded to nearest or upwards (the smallest float >= x), and back (exact).
 template <int R>
@@ -214,6 +222,10 @@ template <int W> struct VF {
     friend Mask operator<=(VF a, VF b) { Mask m = 0; for (int k = 0; k < W; ++k) m |= Mask(a.v[k] <= b.v[k]) << k; return m; }
     friend VF fmsub(VF a, VF b, VF c) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fma(a.v[k], b.v[k], -c.v[k]); return r; }
     friend VF fmadd(VF a, VF b, VF c) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fma(a.v[k], b.v[k], c.v[k]); return r; }
+    friend VF operator/(VF a, VF b) { VF r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] / b.v[k]; return r; }
+    friend Mask operator<(VF a, VF b) { Mask m = 0; for (int k = 0; k < W; ++k) m |= Mask(a.v[k] < b.v[k]) << k; return m; }
+    friend VF abs(VF a) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
+    friend VF select(Mask m, VF a, VF b) { VF r; for (int k = 0; k < W; ++k) r.v[k] = (m >> k) & 1u ? a.v[k] : b.v[k]; return r; }
 };
 template <int W> inline VF<W> float_nearest(const VN<W>& x) {
     VF<W> r;
