@@ -91,6 +91,8 @@ WT_HOT VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, VN<W>& ua, 
     return select(ok, t, V(kInf));
 }
 
+// Moller-Trumbore with the division deferred: the barycentric tests compare u det and v det against
+// |det| (signs folded in), and only lanes that pass pay for t = (t det) / det.
 template <int W>
 WT_HOT VN<W> triangle_t(const Triangle& tri, const V3N<W>& o, const V3N<W>& d) {
     using V = VN<W>;
@@ -98,17 +100,17 @@ WT_HOT VN<W> triangle_t(const Triangle& tri, const V3N<W>& o, const V3N<W>& d) {
     const V3 e1 = V3::splat(tri.e1.x, tri.e1.y, tri.e1.z), e2 = V3::splat(tri.e2.x, tri.e2.y, tri.e2.z);
     const V3 pv = cross(d, e2);
     const V det = dot(e1, pv);
-    const Mask nonzero = det != V(0.0);
-    const V inv = V(1.0) / select(nonzero, det, V(1.0));
+    const V sgn = select(det < V(0.0), V(-1.0), V(1.0));
+    const V ad = det * sgn;  // |det|
     const V3 tv = o - V3::splat(tri.v0.x, tri.v0.y, tri.v0.z);
-    const V u = dot(tv, pv) * inv;
+    const V u = dot(tv, pv) * sgn;
     const V3 qv = cross(tv, e1);
-    const V v = dot(d, qv) * inv;
-    const V t = dot(e2, qv) * inv;
-    const Mask ok = nonzero & (u >= V(-kBarycentricSlack)) & (u <= V(1 + kBarycentricSlack)) &
-                    (v >= V(-kBarycentricSlack)) & (u + v <= V(1 + kBarycentricSlack)) & (t > V(0.0)) &
-                    isfinite(t);
-    return select(ok, t, V(kInf));
+    const V v = dot(d, qv) * sgn;
+    const V lo = V(-kBarycentricSlack) * ad, hi = V(1 + kBarycentricSlack) * ad;
+    const Mask inside = (ad > V(0.0)) & (u >= lo) & (u <= hi) & (v >= lo) & (u + v <= hi);
+    if (!inside) return V(kInf);
+    const V t = dot(e2, qv) / det;
+    return select(inside & (t > V(0.0)) & isfinite(t), t, V(kInf));
 }
 
 // Depth-first over the flattened tree, near child first, for the W lanes of the packet from lane `off`.
