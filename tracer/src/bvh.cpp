@@ -70,12 +70,26 @@ void Bvh::build() {
     ordered.reserve(n);
     if (n == 0) {
         nodes.push_back(BvhNode{});
-    nodes.back().count = 0;
+        nodes.back().count = 0;
         nodes.back().set_box(Aabb{});  // empty: no ray enters it
     } else {
         build_rec(ids, boxes, cents, 0, n, ordered, 0);
     }
     prims.swap(ordered);
+    // Store the triangles in leaf order too, so that a leaf's triangles are neighbours in memory: on a
+    // million-triangle mesh, indexing the input order cost a cache miss per triangle tested.
+    std::vector<Triangle> tris;
+    std::vector<Vec3> normals;
+    tris.reserve(triangles.size());
+    normals.reserve(triangles.size());
+    for (Prim& p : prims) {
+        if (p.kind != PrimKind::Triangle) continue;
+        tris.push_back(triangles[p.index]);
+        normals.push_back(triangle_normals[p.index]);
+        p.index = static_cast<uint32_t>(tris.size() - 1);
+    }
+    triangles.swap(tris);
+    triangle_normals.swap(normals);
 }
 
 uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, std::vector<Vec3>& cents,
