@@ -42,6 +42,34 @@ inline double uniform(uint64_t key, uint64_t n) {
     return static_cast<double>(z >> 11) * 0x1.0p-53;
 }
 
+// For every lane: u = uniform(key, ctr) and v = uniform(key, ctr + 1), eight lanes per instruction.
+inline void uniforms(const uint64_t* key, const uint64_t* ctr, double* u, double* v) {
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+    const __m512i gamma = _mm512_set1_epi64(static_cast<long long>(0x9E3779B97F4A7C15ULL));
+    const __m512i m1 = _mm512_set1_epi64(static_cast<long long>(0xBF58476D1CE4E5B9ULL));
+    const __m512i m2 = _mm512_set1_epi64(static_cast<long long>(0x94D049BB133111EBULL));
+    const __m512i one = _mm512_set1_epi64(1);
+    const __m512d scale = _mm512_set1_pd(0x1.0p-53);
+    auto mix = [&](__m512i z) {
+        z = _mm512_mullo_epi64(_mm512_xor_si512(z, _mm512_srli_epi64(z, 30)), m1);
+        z = _mm512_mullo_epi64(_mm512_xor_si512(z, _mm512_srli_epi64(z, 27)), m2);
+        z = _mm512_xor_si512(z, _mm512_srli_epi64(z, 31));
+        return _mm512_mul_pd(_mm512_cvtepu64_pd(_mm512_srli_epi64(z, 11)), scale);
+    };
+    for (int l = 0; l < kLanes; l += 8) {
+        const __m512i k = _mm512_load_si512(key + l), n = _mm512_load_si512(ctr + l);
+        const __m512i n1 = _mm512_add_epi64(n, one);
+        _mm512_store_pd(u + l, mix(_mm512_add_epi64(k, _mm512_mullo_epi64(n1, gamma))));
+        _mm512_store_pd(v + l, mix(_mm512_add_epi64(k, _mm512_mullo_epi64(_mm512_add_epi64(n1, one), gamma))));
+    }
+#else
+    for (int l = 0; l < kLanes; ++l) {
+        u[l] = uniform(key[l], ctr[l]);
+        v[l] = uniform(key[l], ctr[l] + 1);
+    }
+#endif
+}
+
 // A packet of rays with the weight each carries: the product of the specular weights from the camera.
 struct alignas(64) Rays {
     Packet p;
@@ -233,6 +261,7 @@ struct TileTracer {
     };
     std::vector<PixelSums> sums;
     std::vector<uint64_t> keys;  // per pixel of the tile: its generator's seed
+    std::vector<double> strata_x, strata_y;  // per sample index: its stratum's corner (or centre)
 
     void render_tile(int x0, int y0, int x1, int y1, const Outputs& out) {
         const Settings& st = s.settings;
@@ -251,44 +280,48 @@ struct TileTracer {
         // neighbouring ones at low spp), which are as coherent as rays get. Each pixel's generator runs
         // through its samples in order.
         const int64_t total = static_cast<int64_t>(npix) * spp;
-        // The next lane's pixel (j, at xx, yy in the tile), sample i, and the sample's stratum (si, sj).
-        int j = 0, xx = 0, yy = 0, i = 0, si = 0, sj = 0;
-        const bool strata = !st.jittered || square;  // k x k strata; otherwise one uniform point per sample
+        // Each sample's offset in the pixel before jitter, in units of a stratum: centres are Mitsuba's
+        // unjittered stratified points; jittered samples add a uniform point in [0, 1)^2 of the stratum, or
+        // of the whole pixel when spp is not a square.
+        const bool strata = !st.jittered || square;
         const V strata_side(strata ? static_cast<double>(k) : 1.0);
+        strata_x.resize(spp);
+        strata_y.resize(spp);
+        for (int i = 0; i < spp; ++i) {
+            const double centre = st.jittered ? 0.0 : 0.5;
+            strata_x[i] = strata ? i % k + centre : 0.0;
+            strata_y[i] = strata ? i / k + centre : 0.0;
+        }
+        int j = 0, xx = 0, yy = 0, i = 0;  // the next lane's pixel (j, at xx, yy in the tile) and sample
         Rays cam;
-        alignas(64) double px[kLanes], py[kLanes], fx[kLanes], fy[kLanes];
+        alignas(64) double px[kLanes], py[kLanes], fx[kLanes], fy[kLanes], u[kLanes], v[kLanes];
+        alignas(64) uint64_t key[kLanes], ctr[kLanes];
         int lane_pixel[kLanes], lane_sample[kLanes];
         for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
             const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
-            alignas(64) uint64_t key[kLanes], ctr[kLanes];
             for (int l = 0; l < n; ++l) {
-                fx[l] = si;
-                fy[l] = sj;
+                fx[l] = strata_x[i];
+                fy[l] = strata_y[i];
                 px[l] = x0 + xx;
                 py[l] = y0 + yy;
                 key[l] = keys[j];
                 ctr[l] = 2 * static_cast<uint64_t>(i);
                 lane_pixel[l] = j;
                 lane_sample[l] = i;
-                if (++si == k) { si = 0; ++sj; }
                 if (++i == spp) {
-                    i = si = sj = 0;
+                    i = 0;
                     ++j;
                     if (++xx == tw) { xx = 0; ++yy; }
                 }
             }
-            // Centres: Mitsuba's unjittered stratified points; jittered: a uniform point in the stratum, or
-            // anywhere in the pixel when spp is not a square.
-            if (st.jittered) {
-                for (int l = 0; l < n; ++l) {
-                    const double u = uniform(key[l], ctr[l]), v = uniform(key[l], ctr[l] + 1);
-                    fx[l] = strata ? fx[l] + u : u;
-                    fy[l] = strata ? fy[l] + v : v;
-                }
-            } else {
-                for (int l = 0; l < n; ++l) { fx[l] += 0.5; fy[l] += 0.5; }
+            for (int l = n; l < kLanes; ++l) {
+                px[l] = px[0]; py[l] = py[0]; fx[l] = fx[0]; fy[l] = fy[0]; key[l] = key[0]; ctr[l] = ctr[0];
             }
-            for (int l = n; l < kLanes; ++l) { px[l] = px[0]; py[l] = py[0]; fx[l] = fx[0]; fy[l] = fy[0]; }
+            if (st.jittered) {
+                uniforms(key, ctr, u, v);
+                (V::load(fx) + V::load(u)).store(fx);
+                (V::load(fy) + V::load(v)).store(fy);
+            }
             (V::load(px) + V::load(fx) / strata_side).store(px);
             (V::load(py) + V::load(fy) / strata_side).store(py);
             // Camera rays from their raster points.
