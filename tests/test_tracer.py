@@ -1,6 +1,7 @@
 """The tracer against closed forms, edge cases of intersection, determinism, and its command line."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -204,13 +205,36 @@ def test_degenerate_triangles_are_never_hit():
 @pytest.mark.parametrize("pattern", ["centers", "jittered"])
 def test_image_is_bit_identical_for_any_thread_count(pattern):
     s = scenes.load(ROOT / "scenes/canonical/whitted_1980.toml")
-    base = tracer.render(s, spp=4, pattern=pattern, threads=1, seed=3)
-    for threads in (2, 3, 8):
-        other = tracer.render(s, spp=4, pattern=pattern, threads=threads, seed=3)
-        assert other.image.tobytes() == base.image.tobytes()
-        assert other.variance.tobytes() == base.variance.tobytes()
-        for k in base.aovs:
-            np.testing.assert_array_equal(other.aovs[k], base.aovs[k])
+    for spp in (4, 16):  # the general path and the whole-pixel path
+        base = tracer.render(s, spp=spp, pattern=pattern, threads=1, seed=3)
+        for threads in (2, 3, 8):
+            other = tracer.render(s, spp=spp, pattern=pattern, threads=threads, seed=3)
+            assert other.image.tobytes() == base.image.tobytes()
+            assert other.variance.tobytes() == base.variance.tobytes()
+            for k in base.aovs:
+                np.testing.assert_array_equal(other.aovs[k], base.aovs[k])
+
+
+@pytest.mark.parametrize("spp", [16, 64])
+def test_whole_packets_per_pixel_agree_with_the_general_path(spp):
+    """spp a multiple of the packet width takes the core's whole-pixel path; its k x k centres are exactly
+    the pixel centres of a k times larger image rendered with spp 1 (the general path): block means must
+    match, AOVs and the variance of the mean too."""
+    k = int(math.isqrt(spp))
+    s = scenes.load(ROOT / "scenes/canonical/whitted_1980.toml")
+    s = s.with_overrides(spp=spp, pattern="centers")
+    small = dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=64, height=48))
+    big = dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=64 * k, height=48 * k))
+    a = tracer.render(small, spp=spp)
+    b = tracer.render(big, spp=1)
+    blocks = lambda x: x.reshape(48, k, 64, k, *x.shape[2:]).swapaxes(1, 2).reshape(48, 64, k * k, *x.shape[2:])
+    np.testing.assert_allclose(a.image, blocks(b.image).mean(2), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(a.variance, blocks(b.image.astype(np.float64)).var(2, ddof=1) / spp, rtol=1e-3,
+                               atol=1e-9)
+    for aov in ("reflection", "refraction", "occluded"):
+        np.testing.assert_allclose(a.aovs[aov], blocks(b.aovs[aov]).mean(2), atol=1e-6)
+    np.testing.assert_array_equal(a.aovs["shape_id"], blocks(b.aovs["shape_id"])[:, :, 0])
+    assert a.stats["camera_rays"] == b.stats["camera_rays"] and a.stats["shadow_rays"] == b.stats["shadow_rays"]
 
 
 def test_seeds_change_jittered_images_only():

@@ -79,7 +79,7 @@ struct alignas(64) Rays {
 // What the tree adds up for the kLanes camera samples of one packet.
 struct alignas(64) Samples {
     double L[3][kLanes];
-    int32_t occluded[kLanes];  // lights occluded at the camera ray's own (diffuse) hit
+    double occluded[kLanes];   // lights occluded at the camera ray's own (diffuse) hit
     int32_t shape[kLanes], material[kLanes];  // first hit, -1 for a miss
     unsigned reflection, refraction;           // lanes to which a reflected / refracted ray contributed
 };
@@ -90,6 +90,7 @@ struct TileTracer {
     const SceneData& s;
     RayCounts counts;
     std::vector<std::array<Rays, 2>> children;  // per depth: the reflected and the refracted packet
+    Rays camera;
     Packet shadow;
     Samples acc;
 
@@ -263,6 +264,33 @@ struct TileTracer {
     std::vector<uint64_t> keys;  // per pixel of the tile: its generator's seed
     std::vector<double> strata_x, strata_y;  // per sample index: its stratum's corner (or centre)
 
+    // Traces the camera rays through raster points (px, py) of lanes 0 .. n - 1; the results are in acc.
+    void trace_camera(const double* px, const double* py, int n) {
+        const Camera& c = s.camera;
+        Rays& cam = camera;
+        const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
+        const V sx = V::load(px) * V(ax) - V(c.tan_x);
+        const V sy = V(c.tan_y) - V::load(py) * V(ay);
+        const V3 dir = V3::splat(c.forward.x, c.forward.y, c.forward.z) +
+                       V3::splat(c.right.x, c.right.y, c.right.z) * sx + V3::splat(c.up.x, c.up.y, c.up.z) * sy;
+        (dir * (V(1.0) / sqrt(dot(dir, dir)))).store(cam.p.dx, cam.p.dy, cam.p.dz);
+        V3::splat(c.eye.x, c.eye.y, c.eye.z).store(cam.p.ox, cam.p.oy, cam.p.oz);
+        V(std::numeric_limits<double>::infinity()).store(cam.p.tmax);
+        V3::splat(1, 1, 1).store(cam.w[0], cam.w[1], cam.w[2]);
+        V3::splat(0, 0, 0).store(acc.L[0], acc.L[1], acc.L[2]);
+        V(0.0).store(acc.occluded);
+        for (int l = 0; l < kLanes; ++l) acc.shape[l] = acc.material[l] = -1;
+        acc.reflection = acc.refraction = 0;
+        cam.p.active = n >= kLanes ? (kLanes >= 32 ? ~0u : (1u << kLanes) - 1) : (1u << n) - 1;
+        counts.camera += n;
+        trace(cam, 0);
+        // Never let a NaN or Inf reach the image.
+        const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
+        const Mask finite = isfinite(L.x) & isfinite(L.y) & isfinite(L.z);
+        counts.nonfinite += popcount(cam.p.active & ~finite);
+        select(finite, L, V3::splat(0, 0, 0)).store(acc.L[0], acc.L[1], acc.L[2]);
+    }
+
     void render_tile(int x0, int y0, int x1, int y1, const Outputs& out) {
         const Settings& st = s.settings;
         const Camera& c = s.camera;
@@ -275,7 +303,6 @@ struct TileTracer {
             const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * c.width + (x0 + j % tw);
             keys[j] = mix64(st.seed ^ mix64(pix));
         }
-        const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
         // Samples in pixel-major order, kLanes at a time: a packet is the samples of one pixel (or of a few
         // neighbouring ones at low spp), which are as coherent as rays get. Each pixel's generator runs
         // through its samples in order.
@@ -292,8 +319,48 @@ struct TileTracer {
             strata_x[i] = strata ? i % k + centre : 0.0;
             strata_y[i] = strata ? i / k + centre : 0.0;
         }
+        if (spp % kLanes == 0) {  // whole packets per pixel: sums stay in vectors until the pixel is done
+            alignas(64) double px[kLanes], py[kLanes], u[kLanes], v[kLanes];
+            alignas(64) uint64_t key[kLanes], ctr[kLanes];
+            for (int j = 0; j < npix; ++j) {
+                const double x = x0 + j % tw, y = y0 + j / tw;
+                V3 sum = V3::splat(0, 0, 0), sum2 = sum;
+                V occ(0.0);
+                int refl = 0, refr = 0;
+                for (int i0 = 0; i0 < spp; i0 += kLanes) {
+                    V fx = V::loadu(&strata_x[i0]), fy = V::loadu(&strata_y[i0]);
+                    if (st.jittered) {
+                        for (int l = 0; l < kLanes; ++l) { key[l] = keys[j]; ctr[l] = 2 * static_cast<uint64_t>(i0 + l); }
+                        uniforms(key, ctr, u, v);
+                        fx = fx + V::load(u);
+                        fy = fy + V::load(v);
+                    }
+                    (V(x) + fx / strata_side).store(px);
+                    (V(y) + fy / strata_side).store(py);
+                    trace_camera(px, py, kLanes);
+                    const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
+                    sum = sum + L;
+                    sum2 = sum2 + L * L;
+                    occ = occ + V::load(acc.occluded);
+                    refl += popcount(acc.reflection);
+                    refr += popcount(acc.refraction);
+                    if (i0 == 0) {  // a pixel's AOVs are its first sample's
+                        const size_t pix = static_cast<size_t>(y) * c.width + static_cast<size_t>(x);
+                        out.shape_id[pix] = acc.shape[0];
+                        out.material[pix] = acc.material[0];
+                    }
+                }
+                PixelSums& ps = sums[j];
+                ps.sum[0] = reduce_add(sum.x); ps.sum[1] = reduce_add(sum.y); ps.sum[2] = reduce_add(sum.z);
+                ps.sum2[0] = reduce_add(sum2.x); ps.sum2[1] = reduce_add(sum2.y); ps.sum2[2] = reduce_add(sum2.z);
+                ps.refl = refl;
+                ps.refr = refr;
+                ps.occ = reduce_add(occ);
+            }
+            write_tile(x0, y0, tw, npix, out);
+            return;
+        }
         int j = 0, xx = 0, yy = 0, i = 0;  // the next lane's pixel (j, at xx, yy in the tile) and sample
-        Rays cam;
         alignas(64) double px[kLanes], py[kLanes], fx[kLanes], fy[kLanes], u[kLanes], v[kLanes];
         alignas(64) uint64_t key[kLanes], ctr[kLanes];
         int lane_pixel[kLanes], lane_sample[kLanes];
@@ -324,30 +391,7 @@ struct TileTracer {
             }
             (V::load(px) + V::load(fx) / strata_side).store(px);
             (V::load(py) + V::load(fy) / strata_side).store(py);
-            // Camera rays from their raster points.
-            const V sx = V::load(px) * V(ax) - V(c.tan_x);
-            const V sy = V(c.tan_y) - V::load(py) * V(ay);
-            const V3 dir = V3::splat(c.forward.x, c.forward.y, c.forward.z) +
-                           V3::splat(c.right.x, c.right.y, c.right.z) * sx + V3::splat(c.up.x, c.up.y, c.up.z) * sy;
-            (dir * (V(1.0) / sqrt(dot(dir, dir)))).store(cam.p.dx, cam.p.dy, cam.p.dz);
-            V3::splat(c.eye.x, c.eye.y, c.eye.z).store(cam.p.ox, cam.p.oy, cam.p.oz);
-            V(std::numeric_limits<double>::infinity()).store(cam.p.tmax);
-            V3::splat(1, 1, 1).store(cam.w[0], cam.w[1], cam.w[2]);
-            V3::splat(0, 0, 0).store(acc.L[0], acc.L[1], acc.L[2]);
-            for (int l = 0; l < kLanes; ++l) {
-                acc.occluded[l] = 0;
-                acc.shape[l] = acc.material[l] = -1;
-            }
-            acc.reflection = acc.refraction = 0;
-            cam.p.active = (1u << n) - 1;
-            counts.camera += n;
-            trace(cam, 0);
-            {  // never let a NaN or Inf reach the image
-                const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
-                const Mask finite = isfinite(L.x) & isfinite(L.y) & isfinite(L.z);
-                counts.nonfinite += popcount(cam.p.active & ~finite);
-                select(finite, L, V3::splat(0, 0, 0)).store(acc.L[0], acc.L[1], acc.L[2]);
-            }
+            trace_camera(px, py, n);
             // Into the pixels' sums: lanes come in runs of one pixel; a short packet or many runs go lane by
             // lane, otherwise a run is summed in one vector reduction.
             const int runs = lane_pixel[n - 1] - lane_pixel[0] + 1;
@@ -367,9 +411,7 @@ struct TileTracer {
                     ps.sum2[2] += reduce_add(select(m, L2.z, V(0.0)));
                     ps.refl += popcount(acc.reflection & m);
                     ps.refr += popcount(acc.refraction & m);
-                    int occ = 0;
-                    for (int l = 0; l < n; ++l) occ += (m >> l) & 1u ? acc.occluded[l] : 0;
-                    ps.occ += occ;
+                    ps.occ += reduce_add(select(m, V::load(acc.occluded), V(0.0)));
                 }
             } else {
                 for (int l = 0; l < n; ++l) {
@@ -389,6 +431,13 @@ struct TileTracer {
                 out.material[pix] = acc.material[l];
             }
         }
+        write_tile(x0, y0, tw, npix, out);
+    }
+
+    // Each pixel's mean, the variance of the mean, and the AOV fractions, from the sums.
+    void write_tile(int x0, int y0, int tw, int npix, const Outputs& out) {
+        const Camera& c = s.camera;
+        const int spp = s.settings.spp;
         for (int jj = 0; jj < npix; ++jj) {
             const size_t pix = static_cast<size_t>(y0 + jj / tw) * c.width + (x0 + jj % tw);
             const PixelSums& ps = sums[jj];

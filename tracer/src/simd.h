@@ -29,6 +29,7 @@ struct VN {
     VN() = default;
     VN(double x) { for (int i = 0; i < N; ++i) v[i] = _mm512_set1_pd(x); }
     static V load(const double* p) { V r; for (int i = 0; i < N; ++i) r.v[i] = _mm512_load_pd(p + 8 * i); return r; }
+    static V loadu(const double* p) { V r; for (int i = 0; i < N; ++i) r.v[i] = _mm512_loadu_pd(p + 8 * i); return r; }
     void store(double* p) const { for (int i = 0; i < N; ++i) _mm512_store_pd(p + 8 * i, v[i]); }
 #define WT_BIN(op, fn) \
     friend V operator op(const V& a, const V& b) { V r; for (int i = 0; i < N; ++i) r.v[i] = fn(a.v[i], b.v[i]); return r; }
@@ -101,6 +102,7 @@ struct VN {
     VN() = default;
     VN(double x) { for (int k = 0; k < W; ++k) v[k] = x; }
     static V load(const double* p) { V r; for (int k = 0; k < W; ++k) r.v[k] = p[k]; return r; }
+    static V loadu(const double* p) { return load(p); }
     void store(double* p) const { for (int k = 0; k < W; ++k) p[k] = v[k]; }
 #define WT_BIN(op) \
     friend V operator op(const V& a, const V& b) { V r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] op b.v[k]; return r; }
