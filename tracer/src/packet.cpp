@@ -130,6 +130,8 @@ Mask traverse(const Bvh& bvh, Packet& p, int off) {
     float_rays<W>(p, off, r);
     V tmax = V::load(p.tmax + off);
     VF<W> tmax_f = float_up(tmax);
+    const int lane0 = __builtin_ctz(live);
+    const unsigned negative = unsigned(dx[lane0] < 0) | unsigned(dy[lane0] < 0) << 1 | unsigned(dz[lane0] < 0) << 2;
     uint32_t stack[kMaxBvhDepth];
     int sp = 0;
     uint32_t node = 0;
@@ -138,13 +140,12 @@ Mask traverse(const Bvh& bvh, Packet& p, int off) {
         const Mask m = box_mask<W>(nd, r, tmax_f) & live;
         if (m) {
             if (nd.count == 0) {
-                uint32_t first = node + 1, second = nd.first;
-                // Near child first, by the direction of the first live lane (the rays are coherent).
-                const int lane = __builtin_ctz(m);
-                const double dd = nd.axis == 0 ? dx[lane] : (nd.axis == 1 ? dy[lane] : dz[lane]);
-                if (dd < 0) std::swap(first, second);
-                stack[sp++] = second;  // the build keeps the tree shallower than the stack
-                node = first;
+                // Near child first, by the direction signs of one lane (the rays are coherent); selects,
+                // not branches: the split axis changes from node to node.
+                const bool swap = (negative >> nd.axis) & 1u;
+                const uint32_t near = swap ? nd.first : node + 1, far = swap ? node + 1 : nd.first;
+                stack[sp++] = far;  // the build keeps the tree shallower than the stack
+                node = near;
                 continue;
             }
             const V3 o = V3::load(ox, oy, oz), d = V3::load(dx, dy, dz);
