@@ -31,41 +31,39 @@ inline uint64_t mix64(uint64_t x) {  // splitmix64 finaliser
     return x ^ (x >> 31);
 }
 
-// The n-th output of a SplitMix64 generator (Steele, Lea and Flood) seeded with the pixel's key, as a
-// uniform double in [0, 1). Each pixel has its own generator, so samples do not depend on scheduling; and
-// reading it by counter rather than stepping it makes the lanes of a packet independent (they vectorise).
-inline double uniform(uint64_t key, uint64_t n) {
-    uint64_t z = key + (n + 1) * 0x9E3779B97F4A7C15ULL;
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-    z ^= z >> 31;
-    return static_cast<double>(z >> 11) * 0x1.0p-53;
-}
+constexpr uint64_t kGamma = 0x9E3779B97F4A7C15ULL;
 
-// For every lane: u = uniform(key, ctr) and v = uniform(key, ctr + 1), eight lanes per instruction.
-inline void uniforms(const uint64_t* key, const uint64_t* ctr, double* u, double* v) {
+// Jitter: each pixel has its own SplitMix64 generator (Steele, Lea and Flood) seeded with the pixel's key,
+// so samples do not depend on scheduling; sample i uses its outputs 2i and 2i + 1, as uniform doubles in
+// [0, 1). Output n is the finaliser of the state key + (n + 1) * gamma, so it can be read by counter, and
+// the lanes of a packet are independent. For every lane, from its state z: u = output at z, v = the next.
+inline void uniforms(const uint64_t* z, double* u, double* v) {
 #if defined(__AVX512F__) && defined(__AVX512DQ__)
-    const __m512i gamma = _mm512_set1_epi64(static_cast<long long>(0x9E3779B97F4A7C15ULL));
+    const __m512i gamma = _mm512_set1_epi64(static_cast<long long>(kGamma));
     const __m512i m1 = _mm512_set1_epi64(static_cast<long long>(0xBF58476D1CE4E5B9ULL));
     const __m512i m2 = _mm512_set1_epi64(static_cast<long long>(0x94D049BB133111EBULL));
-    const __m512i one = _mm512_set1_epi64(1);
     const __m512d scale = _mm512_set1_pd(0x1.0p-53);
-    auto mix = [&](__m512i z) {
-        z = _mm512_mullo_epi64(_mm512_xor_si512(z, _mm512_srli_epi64(z, 30)), m1);
-        z = _mm512_mullo_epi64(_mm512_xor_si512(z, _mm512_srli_epi64(z, 27)), m2);
-        z = _mm512_xor_si512(z, _mm512_srli_epi64(z, 31));
-        return _mm512_mul_pd(_mm512_cvtepu64_pd(_mm512_srli_epi64(z, 11)), scale);
+    auto mix = [&](__m512i x) {
+        x = _mm512_mullo_epi64(_mm512_xor_si512(x, _mm512_srli_epi64(x, 30)), m1);
+        x = _mm512_mullo_epi64(_mm512_xor_si512(x, _mm512_srli_epi64(x, 27)), m2);
+        x = _mm512_xor_si512(x, _mm512_srli_epi64(x, 31));
+        return _mm512_mul_pd(_mm512_cvtepu64_pd(_mm512_srli_epi64(x, 11)), scale);
     };
     for (int l = 0; l < kLanes; l += 8) {
-        const __m512i k = _mm512_load_si512(key + l), n = _mm512_load_si512(ctr + l);
-        const __m512i n1 = _mm512_add_epi64(n, one);
-        _mm512_store_pd(u + l, mix(_mm512_add_epi64(k, _mm512_mullo_epi64(n1, gamma))));
-        _mm512_store_pd(v + l, mix(_mm512_add_epi64(k, _mm512_mullo_epi64(_mm512_add_epi64(n1, one), gamma))));
+        const __m512i zu = _mm512_load_si512(z + l);
+        _mm512_store_pd(u + l, mix(zu));
+        _mm512_store_pd(v + l, mix(_mm512_add_epi64(zu, gamma)));
     }
 #else
+    auto mix = [](uint64_t x) {
+        x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
+        x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
+        x ^= x >> 31;
+        return static_cast<double>(x >> 11) * 0x1.0p-53;
+    };
     for (int l = 0; l < kLanes; ++l) {
-        u[l] = uniform(key[l], ctr[l]);
-        v[l] = uniform(key[l], ctr[l] + 1);
+        u[l] = mix(z[l]);
+        v[l] = mix(z[l] + kGamma);
     }
 #endif
 }
@@ -321,7 +319,7 @@ struct TileTracer {
         }
         if (spp % kLanes == 0) {  // whole packets per pixel: sums stay in vectors until the pixel is done
             alignas(64) double px[kLanes], py[kLanes], u[kLanes], v[kLanes];
-            alignas(64) uint64_t key[kLanes], ctr[kLanes];
+            alignas(64) uint64_t z[kLanes];
             for (int j = 0; j < npix; ++j) {
                 const double x = x0 + j % tw, y = y0 + j / tw;
                 V3 sum = V3::splat(0, 0, 0), sum2 = sum;
@@ -330,8 +328,10 @@ struct TileTracer {
                 for (int i0 = 0; i0 < spp; i0 += kLanes) {
                     V fx = V::loadu(&strata_x[i0]), fy = V::loadu(&strata_y[i0]);
                     if (st.jittered) {
-                        for (int l = 0; l < kLanes; ++l) { key[l] = keys[j]; ctr[l] = 2 * static_cast<uint64_t>(i0 + l); }
-                        uniforms(key, ctr, u, v);
+                        // Sample i uses outputs 2i and 2i + 1 of the pixel's generator.
+                        const uint64_t z0 = keys[j] + (2 * static_cast<uint64_t>(i0) + 1) * kGamma;
+                        for (int l = 0; l < kLanes; ++l) z[l] = z0 + static_cast<uint64_t>(2 * l) * kGamma;
+                        uniforms(z, u, v);
                         fx = fx + V::load(u);
                         fy = fy + V::load(v);
                     }
@@ -362,7 +362,7 @@ struct TileTracer {
         }
         int j = 0, xx = 0, yy = 0, i = 0;  // the next lane's pixel (j, at xx, yy in the tile) and sample
         alignas(64) double px[kLanes], py[kLanes], fx[kLanes], fy[kLanes], u[kLanes], v[kLanes];
-        alignas(64) uint64_t key[kLanes], ctr[kLanes];
+        alignas(64) uint64_t z[kLanes];
         int lane_pixel[kLanes], lane_sample[kLanes];
         for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
             const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
@@ -371,8 +371,7 @@ struct TileTracer {
                 fy[l] = strata_y[i];
                 px[l] = x0 + xx;
                 py[l] = y0 + yy;
-                key[l] = keys[j];
-                ctr[l] = 2 * static_cast<uint64_t>(i);
+                z[l] = keys[j] + (2 * static_cast<uint64_t>(i) + 1) * kGamma;
                 lane_pixel[l] = j;
                 lane_sample[l] = i;
                 if (++i == spp) {
@@ -382,10 +381,10 @@ struct TileTracer {
                 }
             }
             for (int l = n; l < kLanes; ++l) {
-                px[l] = px[0]; py[l] = py[0]; fx[l] = fx[0]; fy[l] = fy[0]; key[l] = key[0]; ctr[l] = ctr[0];
+                px[l] = px[0]; py[l] = py[0]; fx[l] = fx[0]; fy[l] = fy[0]; z[l] = z[0];
             }
             if (st.jittered) {
-                uniforms(key, ctr, u, v);
+                uniforms(z, u, v);
                 (V::load(fx) + V::load(u)).store(fx);
                 (V::load(fy) + V::load(v)).store(fy);
             }
