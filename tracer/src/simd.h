@@ -81,11 +81,6 @@ template <int W> inline double reduce_add(const VN<W>& a) {
     for (int i = 1; i < VN<W>::N; ++i) s = _mm512_add_pd(s, a.v[i]);
     return _mm512_reduce_add_pd(s);
 }
-template <int W> inline VN<W> fmsub(const VN<W>& a, const VN<W>& b, const VN<W>& c) {  // a * b - c, rounded once
-    VN<W> r;
-    for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm512_fmsub_pd(a.v[i], b.v[i], c.v[i]);
-    return r;
-}
 template <int W> inline Mask isfinite(const VN<W>& a) {  // |a| < inf, false for NaN
     Mask m = 0;
     for (int i = 0; i < VN<W>::N; ++i)
@@ -131,11 +126,6 @@ template <int W> inline double reduce_add(const VN<W>& a) {
     double s = 0;
     for (int k = 0; k < W; ++k) s += a.v[k];
     return s;
-}
-template <int W> inline VN<W> fmsub(const VN<W>& a, const VN<W>& b, const VN<W>& c) {
-    VN<W> r;
-    for (int k = 0; k < W; ++k) r.v[k] = std::fma(a.v[k], b.v[k], -c.v[k]);
-    return r;
 }
 template <int W> inline Mask isfinite(const VN<W>& a) {
     Mask m = 0;
@@ -222,8 +212,10 @@ template <int W> struct VF {
     WT_F(max, a.v[k] > b.v[k] ? a.v[k] : b.v[k])
 #undef WT_F
     friend Mask operator<=(VF a, VF b) { Mask m = 0; for (int k = 0; k < W; ++k) m |= Mask(a.v[k] <= b.v[k]) << k; return m; }
-    friend VF fmsub(VF a, VF b, VF c) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fma(a.v[k], b.v[k], -c.v[k]); return r; }
-    friend VF fmadd(VF a, VF b, VF c) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fma(a.v[k], b.v[k], c.v[k]); return r; }
+    // Unfused without FMA hardware (std::fma would be a library call): one more rounding, of the product,
+    // which the box test's margins cover (packet.cpp).
+    friend VF fmsub(VF a, VF b, VF c) { VF r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] * b.v[k] - c.v[k]; return r; }
+    friend VF fmadd(VF a, VF b, VF c) { VF r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] * b.v[k] + c.v[k]; return r; }
     friend VF operator/(VF a, VF b) { VF r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] / b.v[k]; return r; }
     friend Mask operator<(VF a, VF b) { Mask m = 0; for (int k = 0; k < W; ++k) m |= Mask(a.v[k] < b.v[k]) << k; return m; }
     friend VF abs(VF a) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
