@@ -71,10 +71,17 @@ def part_equal_spp(paths, args) -> list[dict]:
         s = resized(scenes.load(p), args.size, args.size)
         core = tracer.prepare(s)
         for threads in (1, 2):
-            t, r = median_time(lambda: tracer_run(s, args.spp, threads, core), args.repeats)
             set_mi_threads(threads)
             first, _ = mitsuba_run(s, args.spp, seed=99)
-            m, _ = median_time(lambda: mitsuba_run(s, args.spp), args.repeats)
+            # Alternate the two renderers run by run, so that both see the same spells of noise from
+            # the machine's neighbours; then the median of each.
+            tt, mt, r = [], [], None
+            for _ in range(args.repeats):
+                ti, r = tracer_run(s, args.spp, threads, core)
+                mi_, _ = mitsuba_run(s, args.spp)
+                tt.append(ti)
+                mt.append(mi_)
+            t, m = statistics.median(tt), statistics.median(mt)
             st = r.stats
             row = {"scene": s.name, "threads": threads, "tracer_seconds": t, "mitsuba_seconds": m,
                    "mitsuba_first_call_seconds": first, "speedup": m / t, "rays_per_second": st["rays"] / t,
@@ -311,7 +318,7 @@ def targets(eq_rows, table, scaling) -> list[dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m reports.bench", description=__doc__.splitlines()[0])
     ap.add_argument("scenes", nargs="*", help="scene files (default: every canonical scene)")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--size", type=int, default=512, help="resolution of the equal-spp part")
     ap.add_argument("--spp", type=int, default=16, help="spp of the equal-spp part")
     ap.add_argument("--spps", type=lambda s: [int(x) for x in s.split(",")], default=[1, 4, 16, 64, 256])
