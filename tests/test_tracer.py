@@ -170,19 +170,23 @@ def test_tangent_ray_and_camera_inside_a_sphere():
     assert (r.aovs["shape_id"] == 0).all()
 
 
-def test_rays_through_shared_triangle_edges_and_vertices_never_slip_through():
-    # A fan of 8 triangles around the point the centre pixel looks at, and a 2-triangle quad's diagonal.
+@pytest.mark.parametrize("scale, shift", [(1.0, 0.0), (1e-4, 0.0), (1e4, 0.0), (1.0, 1e5), (0.1, 1e7)])
+def test_rays_through_shared_triangle_edges_and_vertices_never_slip_through(scale, shift):
+    # A fan of 8 triangles around the point the centre pixel looks at. Scaled and moved far from the origin
+    # too: the BVH's single-precision box test must stay conservative there (its slack grows with |o|).
     n = 8
     verts = [[0.0, 0.0, -3.0]] + [[2 * math.cos(2 * math.pi * k / n), 2 * math.sin(2 * math.pi * k / n), -3.0]
                                    for k in range(n)]
+    verts = [[c * scale + shift for c in v] for v in verts]
     faces = [[0, 1 + k, 1 + (k + 1) % n] for k in range(n)]
+    eye, at = [shift] * 3, [shift, shift, shift - scale]
     s = scenes.loads(scene_text(f"""
         [[shapes]]
         type = "mesh"
         material = "white"
         vertices = {verts}
         faces = {faces}
-    """, "eye = [0.0, 0.0, 0.0]\nlook_at = [0.0, 0.0, -1.0]\nfov_y = 30.0\nwidth = 65\nheight = 65"))
+    """, f"eye = {eye}\nlook_at = {at}\nfov_y = 30.0\nwidth = 65\nheight = 65"))
     img = tracer.render(s, spp=1).image
     assert (img[32, :, 0] == 1.0)[20:45].all() and (img[:, 32, 0] == 1.0)[20:45].all()
     assert img[32, 32, 0] == 1.0  # the ray through the fan's centre vertex

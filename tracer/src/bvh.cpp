@@ -188,14 +188,4 @@ uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, st
     return node_index;
 }
 
-Vec3 Bvh::normal(const Hit& h, const Vec3& p) const {
-    const Prim& pr = prims[h.prim];
-    switch (pr.kind) {
-        case PrimKind::Sphere: return normalize(p - spheres[pr.index].c);
-        case PrimKind::Rect: return rects[pr.index].n;
-        case PrimKind::Triangle: return triangle_normals[pr.index];
-    }
-    return {0, 0, 1};
-}
-
 }  // namespace wt

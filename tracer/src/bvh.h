@@ -20,12 +20,6 @@ struct Prim {
     uint32_t shape;  // scene shape id (material and AOV)
 };
 
-struct Hit {
-    double t;
-    uint32_t prim;  // index into Bvh::prims
-    double a, b;    // rectangle local coordinates
-};
-
 // 32 bytes, two to a cache line. The box is single precision, rounded outwards from the double box, so
 // it still contains the primitive; the traversal's float slab test accounts for its own rounding.
 struct alignas(32) BvhNode {
@@ -48,7 +42,6 @@ public:
 
     void build();  // traversal is in packet.cpp: rays are always traced in packets
     Aabb bounds(const Prim& p) const;
-    Vec3 normal(const Hit& h, const Vec3& p) const;  // unit geometric normal
 
 private:
     uint32_t build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, std::vector<Vec3>& cents,

@@ -60,7 +60,7 @@ struct Sphere { Vec3 c; double r; };
 struct Rect { Vec3 c, u, v, n; double hu, hv; };
 struct Triangle { Vec3 v0, e1, e2; };
 
-// Intersections live in packet.cpp (eight rays at a time). Their rules:
+// Intersections live in packet.cpp (a packet of rays at a time). Their rules:
 // - sphere: the discriminant from the ray's closest approach, |f - (f.d) d|^2, which stays accurate for
 //   small, distant spheres; the nearer root from the stable quadratic form; a tangent ray (discriminant
 //   exactly 0) hits;
