@@ -137,11 +137,12 @@ template <int W> inline Mask isfinite(const VN<W>& a) {
 
 using V = VN<kWidth>;
 
-// Single-precision lanes for the BVH's box tests (boxes are stored as floats): W = 8 or 16 floats, one
-// register with AVX-512 (its 256-bit form needs AVX512VL, as on every AVX-512 chip of this decade).
+// Single-precision lanes for the BVH's box tests (boxes are stored as floats): a packet's 16 lanes in one
+// AVX-512 register.
 template <int W> struct VF;
 
-#if defined(__AVX512F__) && defined(__AVX512VL__)
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+static_assert(kWidth == 16, "the float box test holds a packet in one AVX-512 register");
 template <> struct VF<16> {
     __m512 v;
     VF() = default;
@@ -159,29 +160,10 @@ template <> struct VF<16> {
     friend VF abs(VF a) { return _mm512_andnot_ps(_mm512_set1_ps(-0.0f), a.v); }
     friend VF select(Mask m, VF a, VF b) { return _mm512_mask_blend_ps(static_cast<__mmask16>(m), b.v, a.v); }
 };
-template <> struct VF<8> {
-    __m256 v;
-    VF() = default;
-    VF(__m256 x) : v(x) {}
-    VF(float x) : v(_mm256_set1_ps(x)) {}
-    static VF load(const float* p) { return _mm256_load_ps(p); }
-    friend VF operator*(VF a, VF b) { return _mm256_mul_ps(a.v, b.v); }
-    friend Mask operator<=(VF a, VF b) { return _mm256_cmp_ps_mask(a.v, b.v, _CMP_LE_OQ); }
-    friend VF min(VF a, VF b) { return _mm256_min_ps(a.v, b.v); }
-    friend VF max(VF a, VF b) { return _mm256_max_ps(a.v, b.v); }
-    friend VF fmsub(VF a, VF b, VF c) { return _mm256_fmsub_ps(a.v, b.v, c.v); }
-    friend VF fmadd(VF a, VF b, VF c) { return _mm256_fmadd_ps(a.v, b.v, c.v); }
-    friend VF operator/(VF a, VF b) { return _mm256_div_ps(a.v, b.v); }
-    friend Mask operator<(VF a, VF b) { return _mm256_cmp_ps_mask(a.v, b.v, _CMP_LT_OQ); }
-    friend VF abs(VF a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.v); }
-    friend VF select(Mask m, VF a, VF b) { return _mm256_mask_blend_ps(static_cast<__mmask8>(m), b.v, a.v); }
-};
 // Double to float lanes, rounded to nearest or upwards (the smallest float >= x), and back (exact).
 template <int R>
 inline __m256 cvt8(__m512d x) { return _mm512_cvt_roundpd_ps(x, R | _MM_FROUND_NO_EXC); }
 template <int R, int W> inline VF<W> to_float(const VN<W>& x);
-template <> inline VF<8> to_float<_MM_FROUND_TO_NEAREST_INT, 8>(const VN<8>& x) { return cvt8<_MM_FROUND_TO_NEAREST_INT>(x.v[0]); }
-template <> inline VF<8> to_float<_MM_FROUND_TO_POS_INF, 8>(const VN<8>& x) { return cvt8<_MM_FROUND_TO_POS_INF>(x.v[0]); }
 template <> inline VF<16> to_float<_MM_FROUND_TO_NEAREST_INT, 16>(const VN<16>& x) {
     return _mm512_insertf32x8(_mm512_castps256_ps512(cvt8<_MM_FROUND_TO_NEAREST_INT>(x.v[0])),
                               cvt8<_MM_FROUND_TO_NEAREST_INT>(x.v[1]), 1);
@@ -192,7 +174,6 @@ template <> inline VF<16> to_float<_MM_FROUND_TO_POS_INF, 16>(const VN<16>& x) {
 }
 template <int W> inline VF<W> float_nearest(const VN<W>& x) { return to_float<_MM_FROUND_TO_NEAREST_INT, W>(x); }
 template <int W> inline VF<W> float_up(const VN<W>& x) { return to_float<_MM_FROUND_TO_POS_INF, W>(x); }
-inline VN<8> to_double(const VF<8>& x) { VN<8> r; r.v[0] = _mm512_cvtps_pd(x.v); return r; }
 inline VN<16> to_double(const VF<16>& x) {
     VN<16> r;
     r.v[0] = _mm512_cvtps_pd(_mm512_castps512_ps256(x.v));
