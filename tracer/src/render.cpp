@@ -38,7 +38,7 @@ constexpr uint64_t kGamma = 0x9E3779B97F4A7C15ULL;
 // [0, 1). Output n is the finaliser of the state key + (n + 1) * gamma, so it can be read by counter, and
 // the lanes of a packet are independent. For every lane, from its state z: u = output at z, v = the next.
 inline void uniforms(const uint64_t* z, double* u, double* v) {
-#if defined(__AVX512F__) && defined(__AVX512DQ__)
+#if WT_AVX512
     const __m512i gamma = _mm512_set1_epi64(static_cast<long long>(kGamma));
     const __m512i m1 = _mm512_set1_epi64(static_cast<long long>(0xBF58476D1CE4E5B9ULL));
     const __m512i m2 = _mm512_set1_epi64(static_cast<long long>(0x94D049BB133111EBULL));

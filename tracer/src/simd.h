@@ -6,8 +6,12 @@
 #include <cmath>
 #include <cstdint>
 
-#if defined(__AVX512F__)
+// The vector code needs AVX-512 F and DQ (every AVX-512 chip since Skylake-SP; not Knights Landing).
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+#define WT_AVX512 1
 #include <immintrin.h>
+#else
+#define WT_AVX512 0
 #endif
 
 namespace wt {
@@ -19,7 +23,7 @@ using Mask = unsigned;  // bit k is lane k
 // 16 lanes traced about 1.3x faster than 8 on coherent scenes).
 constexpr int kWidth = 16;
 
-#if defined(__AVX512F__)
+#if WT_AVX512
 
 template <int W>
 struct VN {
@@ -141,7 +145,7 @@ using V = VN<kWidth>;
 // AVX-512 register.
 template <int W> struct VF;
 
-#if defined(__AVX512F__) && defined(__AVX512DQ__)
+#if WT_AVX512
 static_assert(kWidth == 16, "the float box test holds a packet in one AVX-512 register");
 template <> struct VF<16> {
     __m512 v;
