@@ -25,21 +25,14 @@ inline Vec3 cross(const Vec3& a, const Vec3& b) {
 }
 inline double length(const Vec3& a) { return std::sqrt(dot(a, a)); }
 inline Vec3 normalize(const Vec3& a) { return a * (1.0 / length(a)); }
-inline double max_abs(const Vec3& a) { return std::max({std::fabs(a.x), std::fabs(a.y), std::fabs(a.z)}); }
 inline Vec3 vmin(const Vec3& a, const Vec3& b) { return {std::min(a.x, b.x), std::min(a.y, b.y), std::min(a.z, b.z)}; }
 inline Vec3 vmax(const Vec3& a, const Vec3& b) { return {std::max(a.x, b.x), std::max(a.y, b.y), std::max(a.z, b.z)}; }
 
-struct Ray {
-    Vec3 o, d;  // d is unit length
-};
-
-// Secondary rays start this far (relative to the hit point's magnitude and distance) off the surface.
-// Double precision keeps intersection error near 1e-15 relative, so 1e-11 is a scale-free margin of about
-// a thousand; 1e-9 was measured to move 0.5 % of the pixels of a scene placed 1e5 from the origin.
+// Secondary rays start this far (relative to the hit point's magnitude and distance) off the surface:
+// kRelativeOffset * max(|p|_inf, t) (render.cpp, on whole packets). Double precision keeps intersection
+// error near 1e-15 relative, so 1e-11 is a scale-free margin of about a thousand; 1e-9 was measured to
+// move 0.5 % of the pixels of a scene placed 1e5 from the origin.
 constexpr double kRelativeOffset = 1e-11;
-inline double spawn_offset(const Vec3& p, double t) {
-    return kRelativeOffset * std::max({max_abs(p), t, 1e-300});
-}
 
 struct Aabb {
     Vec3 lo{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),

@@ -19,17 +19,17 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // the origin the slack grows with |o| and boxes are entered a little more often; never missed.
 constexpr float kRelSlack = 1.0f / (1 << 20);
 
-// The float copy of lanes off .. off + W - 1: inv, inv, inv, oi, oi, oi, slack. The inverse direction is
+// The float copy of the packet's rays: inv, inv, inv, oi, oi, oi, slack. The inverse direction is
 // taken in float (rounding of d, then of 1 / d: within 2u of 1 / d). A component below 1e-30 (zero, for
 // an axis-parallel ray) is replaced by +-1e-30, whose huge inverse keeps the slab test exact in effect:
 // the slab is then either crossed everywhere or nowhere.
 template <int W>
-void float_rays(const Packet& p, int off, VF<W>* r) {
+void float_rays(const Packet& p, VF<W>* r) {
     using V = VN<W>;
     using F = VF<W>;
     V ab(0.0);
-    const double* o[3] = {p.ox + off, p.oy + off, p.oz + off};
-    const double* d[3] = {p.dx + off, p.dy + off, p.dz + off};
+    const double* o[3] = {p.ox, p.oy, p.oz};
+    const double* d[3] = {p.dx, p.dy, p.dz};
     for (int a = 0; a < 3; ++a) {
         F df = float_nearest(V::load(d[a]));
         df = select(abs(df) < F(1e-30f), select(df < F(0.0f), F(-1e-30f), F(1e-30f)), df);
@@ -113,22 +113,21 @@ WT_HOT VN<W> triangle_t(const Triangle& tri, const V3N<W>& o, const V3N<W>& d) {
     return select(inside & (t > V(0.0)) & isfinite(t), t, V(kInf));
 }
 
-// Depth-first over the flattened tree, near child first, for the W lanes of the packet from lane `off`.
+// Depth-first over the flattened tree, near child first, for all lanes of the packet.
 // Closest hit: the lanes' tmax shrink as hits are found. Any hit: a lane leaves the packet at its first
 // hit. Returns the lanes that hit something (as packet lanes).
 template <bool AnyHit, int W>
-Mask traverse(const Bvh& bvh, Packet& p, int off) {
+Mask traverse(const Bvh& bvh, Packet& p) {
     using V = VN<W>;
     using V3 = V3N<W>;
     constexpr Mask all = W >= 32 ? ~0u : (1u << W) - 1;
-    Mask live = (p.active >> off) & all, hit = 0;
-    if (!live) return 0;
-    double *ox = p.ox + off, *oy = p.oy + off, *oz = p.oz + off, *dx = p.dx + off, *dy = p.dy + off,
-           *dz = p.dz + off;
+    Mask live = p.active & all, hit = 0;
+    if (!live || bvh.prims.empty()) return 0;
+    const double *ox = p.ox, *oy = p.oy, *oz = p.oz, *dx = p.dx, *dy = p.dy, *dz = p.dz;
     // Only what the box tests need stays in registers; the primitive tests reload origins and directions.
     VF<W> r[7];
-    float_rays<W>(p, off, r);
-    V tmax = V::load(p.tmax + off);
+    float_rays<W>(p, r);
+    V tmax = V::load(p.tmax);
     VF<W> tmax_f = float_up(tmax);
     const int lane0 = __builtin_ctz(live);
     const unsigned negative = unsigned(dx[lane0] < 0) | unsigned(dy[lane0] < 0) << 1 | unsigned(dz[lane0] < 0) << 2;
@@ -165,11 +164,11 @@ Mask traverse(const Bvh& bvh, Packet& p, int off) {
                 } else {
                     tmax = select(closer, t, tmax);
                     if (pr.kind == PrimKind::Rect) {
-                        select(closer, ua, V::load(p.a + off)).store(p.a + off);
-                        select(closer, ub, V::load(p.b + off)).store(p.b + off);
+                        select(closer, ua, V::load(p.a)).store(p.a);
+                        select(closer, ub, V::load(p.b)).store(p.b);
                     }
                     tmax_f = float_up(tmax);
-                    for (Mask b = closer; b; b &= b - 1) p.prim[off + __builtin_ctz(b)] = static_cast<int32_t>(i);
+                    for (Mask b = closer; b; b &= b - 1) p.prim[__builtin_ctz(b)] = static_cast<int32_t>(i);
                 }
             }
             if (AnyHit) {
@@ -180,20 +179,14 @@ Mask traverse(const Bvh& bvh, Packet& p, int off) {
         if (sp == 0) break;
         node = stack[--sp];
     }
-    if (!AnyHit) tmax.store(p.tmax + off);
-    return hit << off;
-}
-
-template <bool AnyHit>
-Mask trace_packet(const Bvh& bvh, Packet& p) {
-    if (bvh.prims.empty()) return 0;
-    return traverse<AnyHit, kLanes>(bvh, p, 0);
+    if (!AnyHit) tmax.store(p.tmax);
+    return hit;
 }
 
 }  // namespace
 
-void intersect_packet(const Bvh& bvh, Packet& p) { trace_packet<false>(bvh, p); }
+void intersect_packet(const Bvh& bvh, Packet& p) { traverse<false, kLanes>(bvh, p); }
 
-Mask occluded_packet(const Bvh& bvh, Packet& p) { return trace_packet<true>(bvh, p); }
+Mask occluded_packet(const Bvh& bvh, Packet& p) { return traverse<true, kLanes>(bvh, p); }
 
 }  // namespace wt

@@ -24,14 +24,14 @@ namespace {
 constexpr double kInvPi = 0.31830988618379067154;
 constexpr int kTile = 16;
 
+constexpr uint64_t kGamma = 0x9E3779B97F4A7C15ULL;  // SplitMix64's increment
+
 inline uint64_t mix64(uint64_t x) {  // splitmix64 finaliser
-    x += 0x9E3779B97F4A7C15ULL;
+    x += kGamma;
     x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ULL;
     x = (x ^ (x >> 27)) * 0x94D049BB133111EBULL;
     return x ^ (x >> 31);
 }
-
-constexpr uint64_t kGamma = 0x9E3779B97F4A7C15ULL;
 
 // Jitter: each pixel has its own SplitMix64 generator (Steele, Lea and Flood) seeded with the pixel's key,
 // so samples do not depend on scheduling; sample i uses its outputs 2i and 2i + 1, as uniform doubles in
@@ -158,6 +158,7 @@ struct TileTracer {
         const V cos_d = dot(d, n);
         const Mask front = cos_d < V(0.0);
         const V3 nf = select(front, n, V3{-n.x, -n.y, -n.z});  // faces the incoming ray
+        // The spawn offset (geometry.h): relative to the hit point's magnitude and distance.
         const V eps = V(kRelativeOffset) * max(max(max(abs(h.x), abs(h.y)), max(abs(h.z), t)), V(1e-300));
         const V3 c = V3::load(c0, c1, c2);
         if (diffuse) shade_diffuse(depth, diffuse, w, h + nf * eps, nf, c);
@@ -391,36 +392,13 @@ struct TileTracer {
             (V::load(px) + V::load(fx) / strata_side).store(px);
             (V::load(py) + V::load(fy) / strata_side).store(py);
             trace_camera(px, py, n);
-            // Into the pixels' sums: lanes come in runs of one pixel; a short packet or many runs go lane by
-            // lane, otherwise a run is summed in one vector reduction.
-            const int runs = lane_pixel[n - 1] - lane_pixel[0] + 1;
-            if (runs <= 2) {
-                const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
-                const V3 L2 = L * L;
-                for (int run = 0; run < runs; ++run) {
-                    const int jj = lane_pixel[0] + run;
-                    Mask m = 0;
-                    for (int l = 0; l < n; ++l) m |= static_cast<Mask>(lane_pixel[l] == jj) << l;
-                    PixelSums& ps = sums[jj];
-                    ps.sum[0] += reduce_add(select(m, L.x, V(0.0)));
-                    ps.sum[1] += reduce_add(select(m, L.y, V(0.0)));
-                    ps.sum[2] += reduce_add(select(m, L.z, V(0.0)));
-                    ps.sum2[0] += reduce_add(select(m, L2.x, V(0.0)));
-                    ps.sum2[1] += reduce_add(select(m, L2.y, V(0.0)));
-                    ps.sum2[2] += reduce_add(select(m, L2.z, V(0.0)));
-                    ps.refl += popcount(acc.reflection & m);
-                    ps.refr += popcount(acc.refraction & m);
-                    ps.occ += reduce_add(select(m, V::load(acc.occluded), V(0.0)));
-                }
-            } else {
-                for (int l = 0; l < n; ++l) {
-                    const double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};
-                    PixelSums& ps = sums[lane_pixel[l]];
-                    for (int ch = 0; ch < 3; ++ch) { ps.sum[ch] += L[ch]; ps.sum2[ch] += L[ch] * L[ch]; }
-                    ps.refl += (acc.reflection >> l) & 1u;
-                    ps.refr += (acc.refraction >> l) & 1u;
-                    ps.occ += acc.occluded[l];
-                }
+            for (int l = 0; l < n; ++l) {  // into the pixels' sums
+                const double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};
+                PixelSums& ps = sums[lane_pixel[l]];
+                for (int ch = 0; ch < 3; ++ch) { ps.sum[ch] += L[ch]; ps.sum2[ch] += L[ch] * L[ch]; }
+                ps.refl += (acc.reflection >> l) & 1u;
+                ps.refr += (acc.refraction >> l) & 1u;
+                ps.occ += acc.occluded[l];
             }
             for (int l = 0; l < n; ++l) {
                 if (lane_sample[l] != 0) continue;  // a pixel's AOVs are its first sample's
