@@ -219,11 +219,12 @@ def test_image_is_bit_identical_for_any_thread_count(pattern):
                 np.testing.assert_array_equal(other.aovs[k], base.aovs[k])
 
 
-@pytest.mark.parametrize("spp", [16, 64])
-def test_whole_packets_per_pixel_agree_with_the_general_path(spp):
-    """spp a multiple of the packet width takes the core's whole-pixel path; its k x k centres are exactly
-    the pixel centres of a k times larger image rendered with spp 1 (the general path): block means must
-    match, AOVs and the variance of the mean too."""
+@pytest.mark.parametrize("spp", [4, 9, 16, 64])
+def test_packet_layouts_agree_sample_for_sample(spp):
+    """The k x k centres of a pixel are exactly the pixel centres of a k times larger image rendered with
+    spp 1, which the core packs 4 x 4 pixels to a packet. spp 16 and 64 take the whole-pixel path, spp 4
+    packs 2 x 2 pixels, and spp 9 splits pixels across packets: block means must match, AOVs and the
+    variance of the mean too."""
     k = int(math.isqrt(spp))
     s = scenes.load(ROOT / "scenes/canonical/whitted_1980.toml")
     s = s.with_overrides(spp=spp, pattern="centers")

@@ -56,6 +56,16 @@ WT_HOT Mask box_mask(const BvhNode& nd, const VF<W>* r, VF<W> tmax) {
     return lo <= hi;
 }
 
+// prim[k] = value for the lanes k in m.
+WT_HOT void store_where(Mask m, int32_t value, int32_t* prim) {
+#if WT_AVX512
+    static_assert(kLanes == 16, "one masked store of 16 lanes");
+    _mm512_mask_storeu_epi32(prim, static_cast<__mmask16>(m), _mm512_set1_epi32(value));
+#else
+    for (; m; m &= m - 1) prim[__builtin_ctz(m)] = value;
+#endif
+}
+
 // Each test returns t per lane, +inf for a miss; the rules are in geometry.h.
 template <int W>
 WT_HOT VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
@@ -168,7 +178,7 @@ Mask traverse(const Bvh& bvh, Packet& p) {
                         select(closer, ub, V::load(p.b)).store(p.b);
                     }
                     tmax_f = float_up(tmax);
-                    for (Mask b = closer; b; b &= b - 1) p.prim[__builtin_ctz(b)] = static_cast<int32_t>(i);
+                    store_where(closer, static_cast<int32_t>(i), p.prim);
                 }
             }
             if (AnyHit) {

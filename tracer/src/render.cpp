@@ -190,9 +190,10 @@ struct TileTracer {
             } else {
                 const V3 to = V3::splat(light.pos_or_dir.x, light.pos_or_dir.y, light.pos_or_dir.z) - origin;
                 const V d2 = dot(to, to);
-                dist = sqrt(d2);
-                l = to * (V(1.0) / dist);
-                falloff = V(1.0) / d2;
+                const V inv = rsqrt(d2);
+                dist = d2 * inv;
+                l = to * inv;
+                falloff = inv * inv;
             }
             const V cos_theta = dot(nf, l);
             sp.active = lanes & (cos_theta > V(0.0));  // else the light is behind this side of the surface
@@ -217,7 +218,7 @@ struct TileTracer {
         Rays& R = children[depth][0];
         Rays& T = children[depth][1];
         const V3 rd = d - nf * (V(2.0) * dot(d, nf));
-        const V rinv = V(1.0) / sqrt(dot(rd, rd));
+        const V rinv = rsqrt(dot(rd, rd));
         (h + nf * eps).store(R.p.ox, R.p.oy, R.p.oz);
         (rd * rinv).store(R.p.dx, R.p.dy, R.p.dz);
         V(std::numeric_limits<double>::infinity()).store(R.p.tmax);
@@ -239,7 +240,7 @@ struct TileTracer {
             // Snell's law; radiance is compressed by (n1 / n2)^2 crossing into the denser side, as Mitsuba
             // transports it.
             const V3 td = d * eta + nf * (eta * cos_i - cos_t);
-            const V tinv = V(1.0) / sqrt(dot(td, td));
+            const V tinv = rsqrt(dot(td, td));
             (h - nf * eps).store(T.p.ox, T.p.oy, T.p.oz);
             (td * tinv).store(T.p.dx, T.p.dy, T.p.dz);
             V(std::numeric_limits<double>::infinity()).store(T.p.tmax);
@@ -261,6 +262,7 @@ struct TileTracer {
     };
     std::vector<PixelSums> sums;
     std::vector<uint64_t> keys;  // per pixel of the tile: its generator's seed
+    std::vector<int> order;      // the tile's pixels in the order their samples are traced
     std::vector<double> strata_x, strata_y;  // per sample index: its stratum's corner (or centre)
 
     // Traces the camera rays through raster points (px, py) of lanes 0 .. n - 1; the results are in acc.
@@ -272,7 +274,7 @@ struct TileTracer {
         const V sy = V(c.tan_y) - V::load(py) * V(ay);
         const V3 dir = V3::splat(c.forward.x, c.forward.y, c.forward.z) +
                        V3::splat(c.right.x, c.right.y, c.right.z) * sx + V3::splat(c.up.x, c.up.y, c.up.z) * sy;
-        (dir * (V(1.0) / sqrt(dot(dir, dir)))).store(cam.p.dx, cam.p.dy, cam.p.dz);
+        (dir * rsqrt(dot(dir, dir))).store(cam.p.dx, cam.p.dy, cam.p.dz);
         V3::splat(c.eye.x, c.eye.y, c.eye.z).store(cam.p.ox, cam.p.oy, cam.p.oz);
         V(std::numeric_limits<double>::infinity()).store(cam.p.tmax);
         V3::splat(1, 1, 1).store(cam.w[0], cam.w[1], cam.w[2]);
@@ -361,7 +363,17 @@ struct TileTracer {
             write_tile(x0, y0, tw, npix, out);
             return;
         }
-        int j = 0, xx = 0, yy = 0, i = 0;  // the next lane's pixel (j, at xx, yy in the tile) and sample
+        // Pixels in blocks of about kLanes / spp (4 x 4 at spp 1, 2 x 2 at spp 4), row by row inside a block:
+        // a packet then covers a square patch rather than a strip of a row, and its rays part ways later.
+        // Each pixel's samples stay consecutive and in order, so the sums are those of any other order.
+        const int per = std::max(1, kLanes / spp);
+        const int bw = per >= 16 ? 4 : (per >= 4 ? 2 : per), bh = per >= 16 ? 4 : (per >= 8 ? 4 : (per >= 4 ? 2 : 1));
+        order.clear();
+        for (int by = 0; by < th; by += bh)
+            for (int bx = 0; bx < tw; bx += bw)
+                for (int y = by; y < std::min(th, by + bh); ++y)
+                    for (int x = bx; x < std::min(tw, bx + bw); ++x) order.push_back(y * tw + x);
+        int jo = 0, j = order[0], i = 0;  // the next lane's pixel (order[jo] = j in the tile) and sample
         alignas(64) double px[kLanes], py[kLanes], fx[kLanes], fy[kLanes], u[kLanes], v[kLanes];
         alignas(64) uint64_t z[kLanes];
         int lane_pixel[kLanes], lane_sample[kLanes];
@@ -370,15 +382,14 @@ struct TileTracer {
             for (int l = 0; l < n; ++l) {
                 fx[l] = strata_x[i];
                 fy[l] = strata_y[i];
-                px[l] = x0 + xx;
-                py[l] = y0 + yy;
+                px[l] = x0 + j % tw;
+                py[l] = y0 + j / tw;
                 z[l] = keys[j] + (2 * static_cast<uint64_t>(i) + 1) * kGamma;
                 lane_pixel[l] = j;
                 lane_sample[l] = i;
                 if (++i == spp) {
                     i = 0;
-                    ++j;
-                    if (++xx == tw) { xx = 0; ++yy; }
+                    if (++jo < npix) j = order[jo];
                 }
             }
             for (int l = n; l < kLanes; ++l) {

@@ -61,6 +61,18 @@ struct VN {
         return r; \
     }
 WT_UN(sqrt, _mm512_sqrt_pd(x))
+// 1 / sqrt(x) within about 2 ulp, for x > 0: the 14-bit estimate and two Newton steps (14, 28, 56 bits).
+// A quarter of the cost of a square root and a division, which were half the time spent making camera and
+// shadow rays.
+template <int W> inline VN<W> rsqrt(const VN<W>& a) {
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i) {
+        const __m512d x = a.v[i], y0 = _mm512_rsqrt14_pd(x), h = _mm512_mul_pd(x, _mm512_set1_pd(0.5));
+        const __m512d y1 = _mm512_mul_pd(y0, _mm512_fnmadd_pd(_mm512_mul_pd(h, y0), y0, _mm512_set1_pd(1.5)));
+        r.v[i] = _mm512_mul_pd(y1, _mm512_fnmadd_pd(_mm512_mul_pd(h, y1), y1, _mm512_set1_pd(1.5)));
+    }
+    return r;
+}
 WT_UN(abs, _mm512_abs_pd(x))
 #undef WT_UN
 // min / max give the second operand on NaN, like the ternaries they replace (a < b ? a : b).
@@ -119,6 +131,7 @@ struct VN {
 };
 template <int W> inline VN<W> sqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::sqrt(a.v[k]); return r; }
 template <int W> inline VN<W> abs(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
+template <int W> inline VN<W> rsqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = 1.0 / std::sqrt(a.v[k]); return r; }
 template <int W> inline VN<W> min(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] < b.v[k] ? a.v[k] : b.v[k]; return r; }
 template <int W> inline VN<W> max(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] > b.v[k] ? a.v[k] : b.v[k]; return r; }
 template <int W> inline VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
