@@ -76,17 +76,17 @@ void Bvh::build() {
         build_rec(ids, boxes, cents, 0, n, ordered, 0);
     }
     prims.swap(ordered);
-    // Store the triangles in leaf order too, so that a leaf's triangles are neighbours in memory: on a
-    // million-triangle mesh, indexing the input order cost a cache miss per triangle tested.
-    std::vector<Triangle> tris;
-    std::vector<Vec3> normals;
-    tris.reserve(triangles.size());
-    normals.reserve(triangles.size());
-    for (Prim& p : prims) {
+    // Store the triangles at their prims' indices (leaf order; the slots of other prims stay unused), so
+    // that a leaf's triangles are neighbours in memory and the traversal reads them without going through
+    // the prim: on a million-triangle mesh each indirection was one more cache miss per leaf.
+    std::vector<Triangle> tris(triangles.empty() ? 0 : prims.size(), Triangle{});
+    std::vector<Vec3> normals(tris.size(), Vec3{0, 0, 1});
+    for (uint32_t i = 0; i < prims.size(); ++i) {
+        Prim& p = prims[i];
         if (p.kind != PrimKind::Triangle) continue;
-        tris.push_back(triangles[p.index]);
-        normals.push_back(triangle_normals[p.index]);
-        p.index = static_cast<uint32_t>(tris.size() - 1);
+        tris[i] = triangles[p.index];
+        normals[i] = triangle_normals[p.index];
+        p.index = i;
     }
     triangles.swap(tris);
     triangle_normals.swap(normals);
@@ -110,7 +110,12 @@ uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, st
     auto make_leaf = [&]() {
         nodes[node_index].first = static_cast<uint32_t>(out.size());
         nodes[node_index].count = static_cast<uint16_t>(count);
-        for (uint32_t i = begin; i < end; ++i) out.push_back(prims[ids[i]]);
+        bool only = true;
+        for (uint32_t i = begin; i < end; ++i) {
+            out.push_back(prims[ids[i]]);
+            only = only && out.back().kind == PrimKind::Triangle;
+        }
+        nodes[node_index].triangles_only = only;
         return node_index;
     };
     if (count <= 1) return make_leaf();

@@ -27,7 +27,7 @@ struct alignas(32) BvhNode {
     uint32_t first;  // leaf: first prim; inner: index of the second child (the first follows the node)
     uint16_t count;  // leaf: prim count; 0 for inner nodes
     uint8_t axis;
-    uint8_t unused;
+    uint8_t triangles_only;  // leaf: every prim is a triangle (the traversal skips the kind dispatch)
     void set_box(const Aabb& b);
 };
 
@@ -35,8 +35,8 @@ class Bvh {
 public:
     std::vector<Sphere> spheres;
     std::vector<Rect> rects;
-    std::vector<Triangle> triangles;
-    std::vector<Vec3> triangle_normals;  // unit, from build(): shading needs one per hit
+    std::vector<Triangle> triangles;  // after build(): indexed by prim, so a leaf's triangles are
+    std::vector<Vec3> triangle_normals;  // its prims' slots (unit normals: shading needs one per hit)
     std::vector<Prim> prims;  // reordered by the build
     std::vector<BvhNode> nodes;
 

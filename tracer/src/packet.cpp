@@ -7,6 +7,7 @@ namespace {
 
 // The tests run once per node or primitive visited: always inline them into the traversal loop.
 #define WT_HOT inline __attribute__((always_inline))
+#define WT_HOT_LAMBDA __attribute__((always_inline))
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
@@ -146,6 +147,11 @@ Mask traverse(const Bvh& bvh, Packet& p) {
     uint32_t node = 0;
     while (true) {
         const BvhNode& nd = bvh.nodes[node];
+        if (nd.triangles_only) {  // start the leaf's triangle loads while its box is tested
+            const char* t = reinterpret_cast<const char*>(bvh.triangles.data() + nd.first);
+            __builtin_prefetch(t);
+            __builtin_prefetch(t + 64);
+        }
         const Mask m = box_mask<W>(nd, r, tmax_f) & live;
         if (m) {
             if (nd.count == 0) {
@@ -158,27 +164,39 @@ Mask traverse(const Bvh& bvh, Packet& p) {
                 continue;
             }
             const V3 o = V3::load(ox, oy, oz), d = V3::load(dx, dy, dz);
-            for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
-                const Prim& pr = bvh.prims[i];
-                V t, ua, ub;
-                switch (pr.kind) {
-                    case PrimKind::Sphere: t = sphere_t<W>(bvh.spheres[pr.index], o, d); break;
-                    case PrimKind::Rect: t = rect_t<W>(bvh.rects[pr.index], o, d, ua, ub); break;
-                    default: t = triangle_t<W>(bvh.triangles[pr.index], o, d); break;
-                }
-                const Mask closer = (t < tmax) & live;  // inactive and finished lanes have tmax = -1
-                if (!closer) continue;
+            // A hit at t for primitive i: tmax, and for closest hits the record.
+            auto record = [&](Mask closer, const V& t, uint32_t i) WT_HOT_LAMBDA {
                 hit |= closer;
                 if (AnyHit) {
                     tmax = select(closer, V(-1.0), tmax);  // live drops these lanes below
                 } else {
                     tmax = select(closer, t, tmax);
-                    if (pr.kind == PrimKind::Rect) {
+                    tmax_f = float_up(tmax);
+                    store_where(closer, static_cast<int32_t>(i), p.prim);
+                }
+            };
+            if (nd.triangles_only) {  // meshes: the triangles sit at the prims' indices (bvh.cpp)
+                for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
+                    const V t = triangle_t<W>(bvh.triangles[i], o, d);
+                    const Mask closer = (t < tmax) & live;  // inactive and finished lanes have tmax = -1
+                    if (closer) record(closer, t, i);
+                }
+            } else {
+                for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
+                    const Prim& pr = bvh.prims[i];
+                    V t, ua, ub;
+                    switch (pr.kind) {
+                        case PrimKind::Sphere: t = sphere_t<W>(bvh.spheres[pr.index], o, d); break;
+                        case PrimKind::Rect: t = rect_t<W>(bvh.rects[pr.index], o, d, ua, ub); break;
+                        default: t = triangle_t<W>(bvh.triangles[pr.index], o, d); break;
+                    }
+                    const Mask closer = (t < tmax) & live;
+                    if (!closer) continue;
+                    if (!AnyHit && pr.kind == PrimKind::Rect) {
                         select(closer, ua, V::load(p.a)).store(p.a);
                         select(closer, ub, V::load(p.b)).store(p.b);
                     }
-                    tmax_f = float_up(tmax);
-                    store_where(closer, static_cast<int32_t>(i), p.prim);
+                    record(closer, t, i);
                 }
             }
             if (AnyHit) {
