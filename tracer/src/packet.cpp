@@ -1,5 +1,7 @@
 #include "packet.h"
 
+#include <cstddef>
+
 #include "simd.h"
 
 namespace wt {
@@ -55,6 +57,23 @@ WT_HOT Mask box_mask(const BvhNode& nd, const VF<W>* r, VF<W> tmax) {
     lo = fmsub(lo, F(1 - kRelSlack), r[6]);
     hi = min(fmadd(hi, F(1 + kRelSlack), r[6]), tmax);
     return lo <= hi;
+}
+
+// The same test for a packet whose lanes share their direction signs (near[a] and far[a] pick lo or hi of
+// axis a: offsets into the node's six floats): the near and far planes are known without a min and a
+// max per axis, and the intervals meet by a shallower tree. Unordered compare: a NaN (only from an
+// overflowing |o . inv|) enters the box, so the double-precision primitive test decides.
+template <int W>
+WT_HOT Mask box_mask_ordered(const BvhNode& nd, const VF<W>* r, VF<W> tmax, const int* near, const int* far) {
+    using F = VF<W>;
+    const float* b = nd.lo;  // lo[0..2], then hi[0..2]
+    static_assert(offsetof(BvhNode, hi) == offsetof(BvhNode, lo) + 3 * sizeof(float), "lo and hi adjacent");
+    const F nx = fmsub(F(b[near[0]]), r[0], r[3]), fx = fmsub(F(b[far[0]]), r[0], r[3]);
+    const F ny = fmsub(F(b[near[1]]), r[1], r[4]), fy = fmsub(F(b[far[1]]), r[1], r[4]);
+    const F nz = fmsub(F(b[near[2]]), r[2], r[5]), fz = fmsub(F(b[far[2]]), r[2], r[5]);
+    const F lo = fmsub(max(max(nx, ny), max(nz, F(0.0f))), F(1 - kRelSlack), r[6]);
+    const F hi = min(fmadd(min(min(fx, fy), fz), F(1 + kRelSlack), r[6]), tmax);
+    return not_greater(lo, hi);
 }
 
 // prim[k] = value for the lanes k in m.
@@ -140,8 +159,21 @@ Mask traverse(const Bvh& bvh, Packet& p) {
     float_rays<W>(p, r);
     V tmax = V::load(p.tmax);
     VF<W> tmax_f = float_up(tmax);
-    const int lane0 = __builtin_ctz(live);
-    const unsigned negative = unsigned(dx[lane0] < 0) | unsigned(dy[lane0] < 0) << 1 | unsigned(dz[lane0] < 0) << 2;
+    // Direction signs as the float inverse has them (a -1e-50 component is +1e30 there).
+    unsigned negative = 0;
+    bool ordered = true;
+    int near[3], far[3];
+    for (int a = 0; a < 3; ++a) {
+        const Mask neg = (r[a] < VF<W>(0.0f)) & live;
+        ordered = ordered && (neg == 0 || neg == live);
+        negative |= unsigned(neg != 0) << a;
+        near[a] = neg ? 3 + a : a;
+        far[a] = neg ? a : 3 + a;
+    }
+    if (!ordered) {  // mixed signs: near child by one lane's signs
+        const int lane0 = __builtin_ctz(live);
+        negative = unsigned(dx[lane0] < 0) | unsigned(dy[lane0] < 0) << 1 | unsigned(dz[lane0] < 0) << 2;
+    }
     uint32_t stack[kMaxBvhDepth];
     int sp = 0;
     uint32_t node = 0;
@@ -152,7 +184,7 @@ Mask traverse(const Bvh& bvh, Packet& p) {
             __builtin_prefetch(t);
             __builtin_prefetch(t + 64);
         }
-        const Mask m = box_mask<W>(nd, r, tmax_f) & live;
+        const Mask m = (ordered ? box_mask_ordered<W>(nd, r, tmax_f, near, far) : box_mask<W>(nd, r, tmax_f)) & live;
         if (m) {
             if (nd.count == 0) {
                 // Near child first, by the direction signs of one lane (the rays are coherent); selects,

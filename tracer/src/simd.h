@@ -174,6 +174,7 @@ template <> struct VF<16> {
     friend VF fmadd(VF a, VF b, VF c) { return _mm512_fmadd_ps(a.v, b.v, c.v); }
     friend VF operator/(VF a, VF b) { return _mm512_div_ps(a.v, b.v); }
     friend Mask operator<(VF a, VF b) { return _mm512_cmp_ps_mask(a.v, b.v, _CMP_LT_OQ); }
+    friend Mask not_greater(VF a, VF b) { return _mm512_cmp_ps_mask(a.v, b.v, _CMP_NGT_UQ); }  // true for NaN
     friend VF abs(VF a) { return _mm512_andnot_ps(_mm512_set1_ps(-0.0f), a.v); }
     friend VF select(Mask m, VF a, VF b) { return _mm512_mask_blend_ps(static_cast<__mmask16>(m), b.v, a.v); }
 };
@@ -216,6 +217,7 @@ template <int W> struct VF {
     friend VF fmadd(VF a, VF b, VF c) { VF r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] * b.v[k] + c.v[k]; return r; }
     friend VF operator/(VF a, VF b) { VF r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] / b.v[k]; return r; }
     friend Mask operator<(VF a, VF b) { Mask m = 0; for (int k = 0; k < W; ++k) m |= Mask(a.v[k] < b.v[k]) << k; return m; }
+    friend Mask not_greater(VF a, VF b) { Mask m = 0; for (int k = 0; k < W; ++k) m |= Mask(!(a.v[k] > b.v[k])) << k; return m; }
     friend VF abs(VF a) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
     friend VF select(Mask m, VF a, VF b) { VF r; for (int k = 0; k < W; ++k) r.v[k] = (m >> k) & 1u ? a.v[k] : b.v[k]; return r; }
 };
