@@ -310,8 +310,11 @@ def targets(eq_rows, table, scaling) -> list[dict]:
                     "met": near["rays_per_second"] / 2 >= 5e6})
         a = min(tri, key=lambda r: abs(math.log10(r["n"]) - 4))
         b = min(tri, key=lambda r: abs(math.log10(r["n"]) - 6))
+        mi = {r["n"]: r["seconds"] for r in scaling["triangles"].get("Mitsuba llvm", [])}
+        ref = f"; Mitsuba {mi[b['n']] / mi[a['n']]:.2f}x" if mi.get(a["n"]) and b["n"] in mi else ""
         out.append({"target": "render time at most 2x from 1e4 to 1e6 triangles", "measured":
-                    f"{b['seconds'] / a['seconds']:.2f}x ({a['n']} -> {b['n']})", "met": b["seconds"] / a["seconds"] <= 2})
+                    f"{b['seconds'] / a['seconds']:.2f}x ({a['n']} -> {b['n']}){ref}",
+                    "met": b["seconds"] / a["seconds"] <= 2})
     return out
 
 
