@@ -61,9 +61,9 @@ struct VN {
         return r; \
     }
 WT_UN(sqrt, _mm512_sqrt_pd(x))
-// 1 / sqrt(x) within about 2 ulp, for x > 0: the 14-bit estimate and two Newton steps (14, 28, 56 bits).
-// A quarter of the cost of a square root and a division, which were half the time spent making camera and
-// shadow rays.
+// 1 / sqrt(x) within about 2 ulp, for x > 0: the 14-bit estimate and two Newton steps (14, 28, 56 bits),
+// in place of a square root and a division, which took about half the time spent making camera and
+// shadow rays (profiled on the knot).
 template <int W> inline VN<W> rsqrt(const VN<W>& a) {
     VN<W> r;
     for (int i = 0; i < VN<W>::N; ++i) {
