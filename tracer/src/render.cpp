@@ -84,6 +84,18 @@ struct alignas(64) Samples {
 
 inline int popcount(unsigned m) { return __builtin_popcount(m); }
 
+// The lanes k with v[k] == x.
+inline Mask lanes_equal(const int32_t* v, int32_t x) {
+#if WT_AVX512
+    static_assert(kLanes == 16, "one compare of 16 lanes");
+    return _mm512_cmpeq_epi32_mask(_mm512_loadu_si512(v), _mm512_set1_epi32(x));
+#else
+    Mask m = 0;
+    for (int k = 0; k < kLanes; ++k) m |= Mask(v[k] == x) << k;
+    return m;
+#endif
+}
+
 struct TileTracer {
     const SceneData& s;
     RayCounts counts;
@@ -123,7 +135,36 @@ struct TileTracer {
         for (int k = 0; k < kLanes; ++k) {
             nx[k] = ny[k] = 0; nz[k] = 1; c0[k] = c1[k] = c2[k] = 0; ior_in[k] = ior_out[k] = 1;
         }
-        for (Mask lanes = p.active; lanes; lanes &= lanes - 1) {
+        // Every lane on one flat primitive, not a checker (most packets on meshes and walls): one lookup.
+        const int32_t first = p.active ? p.prim[__builtin_ctz(p.active)] : -1;
+        Mask gather = p.active;
+        if (first >= 0 && (lanes_equal(p.prim, first) & p.active) == p.active) {
+            const Prim& prim = s.bvh.prims[first];
+            const Material& m = s.materials[s.shape_material[prim.shape]];
+            if (prim.kind != PrimKind::Sphere && m.kind != MatKind::Checker) {
+                const Vec3 n = prim.kind == PrimKind::Rect ? s.bvh.rects[prim.index].n : s.bvh.triangle_normals[prim.index];
+                V3::splat(n.x, n.y, n.z).store(nx, ny, nz);
+                V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z).store(c0, c1, c2);
+                switch (m.kind) {
+                    case MatKind::Mirror: mirror = p.active; break;
+                    case MatKind::Glass:
+                        glass = p.active;
+                        V(m.ior_inside).store(ior_in);
+                        V(m.ior_outside).store(ior_out);
+                        break;
+                    default: diffuse = p.active; break;
+                }
+                if (depth == 0) {
+                    for (int k = 0; k < kLanes; ++k) {
+                        const bool on = (p.active >> k) & 1u;
+                        acc.shape[k] = on ? static_cast<int32_t>(prim.shape) : acc.shape[k];
+                        acc.material[k] = on ? static_cast<int32_t>(m.kind) : acc.material[k];
+                    }
+                }
+                gather = 0;
+            }
+        }
+        for (Mask lanes = gather; lanes; lanes &= lanes - 1) {
             const int k = __builtin_ctz(lanes);
             if (p.prim[k] < 0) { missed |= 1u << k; continue; }
             const Prim& prim = s.bvh.prims[p.prim[k]];
