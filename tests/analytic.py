@@ -12,8 +12,8 @@ def _fmt(v) -> str:
     return "[" + ", ".join(repr(float(c)) for c in v) + "]"
 
 
-def lit_plane(width=16, height=12, light=(0.3, 2.0, -0.2), intensity=10.0, albedo=0.5) -> str:
-    """A diffuse floor y = 0 seen from above under one point light: L = albedo / pi * I cos / r^2."""
+def _floor(light: str, width: int, height: int, albedo: float) -> str:
+    """A diffuse floor y = 0 (100 x 100) seen from straight above, under the given [[lights]] table."""
     return textwrap.dedent(f"""
         format = 1
         [camera]
@@ -25,10 +25,7 @@ def lit_plane(width=16, height=12, light=(0.3, 2.0, -0.2), intensity=10.0, albed
         height = {height}
         [render]
         max_depth = 0
-        [[lights]]
-        type = "point"
-        position = {_fmt(light)}
-        intensity = [{intensity}, {intensity}, {intensity}]
+    """) + textwrap.dedent(light).lstrip("\n") + textwrap.dedent(f"""\
         [materials.floor]
         type = "diffuse"
         albedo = [{albedo}, {albedo}, {albedo}]
@@ -40,6 +37,16 @@ def lit_plane(width=16, height=12, light=(0.3, 2.0, -0.2), intensity=10.0, albed
         u_axis = [1.0, 0.0, 0.0]
         size = [100.0, 100.0]
     """)
+
+
+def lit_plane(width=16, height=12, light=(0.3, 2.0, -0.2), intensity=10.0, albedo=0.5) -> str:
+    """A diffuse floor y = 0 seen from above under one point light: L = albedo / pi * I cos / r^2."""
+    return _floor(f"""
+        [[lights]]
+        type = "point"
+        position = {_fmt(light)}
+        intensity = [{intensity}, {intensity}, {intensity}]
+    """, width, height, albedo)
 
 
 def closed_sphere() -> str:
@@ -274,32 +281,12 @@ def mirror_view(with_mirror: bool, reflectance=0.8) -> str:
 
 def sun_plane(direction=(0.3, -1.0, 0.2), irradiance=2.0, albedo=0.6) -> str:
     """A diffuse floor under a directional light: L = albedo / pi * E cos(theta), the same everywhere."""
-    return textwrap.dedent(f"""
-        format = 1
-        [camera]
-        eye = [0.0, 3.0, 0.0]
-        look_at = [0.0, 0.0, -0.001]
-        up = [0.0, 0.0, -1.0]
-        fov_y = 50.0
-        width = 16
-        height = 12
-        [render]
-        max_depth = 0
+    return _floor(f"""
         [[lights]]
         type = "directional"
         direction = {_fmt(direction)}
         irradiance = [{irradiance}, {irradiance}, {irradiance}]
-        [materials.floor]
-        type = "diffuse"
-        albedo = [{albedo}, {albedo}, {albedo}]
-        [[shapes]]
-        type = "rectangle"
-        material = "floor"
-        center = [0.0, 0.0, 0.0]
-        normal = [0.0, 1.0, 0.0]
-        u_axis = [1.0, 0.0, 0.0]
-        size = [100.0, 100.0]
-    """)
+    """, 16, 12, albedo)
 
 
 def sun_plane_radiance(direction=(0.3, -1.0, 0.2), irradiance=2.0, albedo=0.6) -> float:
