@@ -76,16 +76,6 @@ WT_HOT Mask box_mask_ordered(const BvhNode& nd, const VF<W>* r, VF<W> tmax, cons
     return not_greater(lo, hi);
 }
 
-// prim[k] = value for the lanes k in m.
-WT_HOT void store_where(Mask m, int32_t value, int32_t* prim) {
-#if WT_AVX512
-    static_assert(kLanes == 16, "one masked store of 16 lanes");
-    _mm512_mask_storeu_epi32(prim, static_cast<__mmask16>(m), _mm512_set1_epi32(value));
-#else
-    for (; m; m &= m - 1) prim[__builtin_ctz(m)] = value;
-#endif
-}
-
 // Each test returns t per lane, +inf for a miss; the rules are in geometry.h.
 template <int W>
 WT_HOT VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {

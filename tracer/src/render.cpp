@@ -84,18 +84,6 @@ struct alignas(64) Samples {
 
 inline int popcount(unsigned m) { return __builtin_popcount(m); }
 
-// The lanes k with v[k] == x.
-inline Mask lanes_equal(const int32_t* v, int32_t x) {
-#if WT_AVX512
-    static_assert(kLanes == 16, "one compare of 16 lanes");
-    return _mm512_cmpeq_epi32_mask(_mm512_loadu_si512(v), _mm512_set1_epi32(x));
-#else
-    Mask m = 0;
-    for (int k = 0; k < kLanes; ++k) m |= Mask(v[k] == x) << k;
-    return m;
-#endif
-}
-
 struct TileTracer {
     const SceneData& s;
     RayCounts counts;
@@ -132,9 +120,6 @@ struct TileTracer {
         alignas(64) double nx[kLanes], ny[kLanes], nz[kLanes], c0[kLanes], c1[kLanes], c2[kLanes];
         alignas(64) double ior_in[kLanes], ior_out[kLanes];
         Mask diffuse = 0, mirror = 0, glass = 0, missed = 0;
-        for (int k = 0; k < kLanes; ++k) {
-            nx[k] = ny[k] = 0; nz[k] = 1; c0[k] = c1[k] = c2[k] = 0; ior_in[k] = ior_out[k] = 1;
-        }
         // Every lane on one flat primitive, not a checker (most packets on meshes and walls): one lookup.
         const int32_t first = p.active ? p.prim[__builtin_ctz(p.active)] : -1;
         Mask gather = p.active;
@@ -145,13 +130,12 @@ struct TileTracer {
                 const Vec3 n = prim.kind == PrimKind::Rect ? s.bvh.rects[prim.index].n : s.bvh.triangle_normals[prim.index];
                 V3::splat(n.x, n.y, n.z).store(nx, ny, nz);
                 V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z).store(c0, c1, c2);
+                const bool is_glass = m.kind == MatKind::Glass;
+                V(is_glass ? m.ior_inside : 1.0).store(ior_in);
+                V(is_glass ? m.ior_outside : 1.0).store(ior_out);
                 switch (m.kind) {
                     case MatKind::Mirror: mirror = p.active; break;
-                    case MatKind::Glass:
-                        glass = p.active;
-                        V(m.ior_inside).store(ior_in);
-                        V(m.ior_outside).store(ior_out);
-                        break;
+                    case MatKind::Glass: glass = p.active; break;
                     default: diffuse = p.active; break;
                 }
                 if (depth == 0) {
@@ -162,6 +146,11 @@ struct TileTracer {
                     }
                 }
                 gather = 0;
+            }
+        }
+        if (gather) {  // misses and inactive lanes keep harmless values
+            for (int k = 0; k < kLanes; ++k) {
+                nx[k] = ny[k] = 0; nz[k] = 1; c0[k] = c1[k] = c2[k] = 0; ior_in[k] = ior_out[k] = 1;
             }
         }
         for (Mask lanes = gather; lanes; lanes &= lanes - 1) {

@@ -241,6 +241,26 @@ template <int W> inline VN<W> to_double(const VF<W>& x) {
 }
 #endif
 
+// Integer lanes (primitive ids): prim[k] = value for the lanes k in m, and the lanes k with v[k] == x.
+inline void store_where(Mask m, int32_t value, int32_t* v) {
+#if WT_AVX512
+    static_assert(kWidth == 16, "one masked store of 16 lanes");
+    _mm512_mask_storeu_epi32(v, static_cast<__mmask16>(m), _mm512_set1_epi32(value));
+#else
+    for (; m; m &= m - 1) v[__builtin_ctz(m)] = value;
+#endif
+}
+inline Mask lanes_equal(const int32_t* v, int32_t x) {
+#if WT_AVX512
+    static_assert(kWidth == 16, "one compare of 16 lanes");
+    return _mm512_cmpeq_epi32_mask(_mm512_loadu_si512(v), _mm512_set1_epi32(x));
+#else
+    Mask m = 0;
+    for (int k = 0; k < kWidth; ++k) m |= Mask(v[k] == x) << k;
+    return m;
+#endif
+}
+
 template <int W>
 struct V3N {
     using V = VN<W>;
