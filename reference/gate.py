@@ -174,13 +174,32 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
     summary: dict = {"mode": mode}
 
     if mode == "exact":
+        if reference.conditioning is None:
+            raise ValueError(f"{scene.name}: the exact reference has no conditioning mask loaded")
+        cond = reference.conditioning
+        ill = cond.ill
         tol = t["atol"] + t["rtol"] * np.abs(ref_img)
         bad = (np.abs(img.astype(np.float64) - ref_img) > tol).any(axis=-1)
+        well_bad = bad & ~ill
+        n_px = bad.size
         summary.update(mismatched_pixels=int(bad.sum()), mismatched_fraction=float(bad.mean()),
+                       mismatched_well_conditioned=int(well_bad.sum()),
+                       mismatched_ill_conditioned=int((bad & ill).sum()),
+                       ill_conditioned_pixels=int(ill.sum()), ill_conditioned_fraction=float(ill.mean()),
+                       ill_conditioned_by_cause={c: int(getattr(cond, c).sum()) for c in ("offset", "edge")},
                        mismatched_on_edges=int((bad & edges).sum()))
-        checks.append(Check("image", "mismatch_fraction", float(bad.mean()), t["max_mismatch_fraction"], "<=",
-                            bool(bad.mean() <= t["max_mismatch_fraction"])))
-        fail_map = bad
+        # Well-conditioned pixels must agree; the ill-conditioned ones (reference.conditioning) are counted
+        # and bounded, and so is the mask itself.
+        frac = float(well_bad.sum() / n_px)
+        checks.append(Check("image", "mismatch_fraction", frac, t["max_mismatch_fraction"], "<=",
+                            frac <= t["max_mismatch_fraction"]))
+        checks.append(Check("image", "ill_conditioned_fraction", float(ill.mean()), t["max_ill_conditioned_fraction"],
+                            "<=", float(ill.mean()) <= t["max_ill_conditioned_fraction"]))
+        ill_frac = float((bad & ill).sum() / n_px)
+        checks.append(Check("image", "ill_conditioned_mismatch_fraction", ill_frac,
+                            t["max_ill_conditioned_mismatch_fraction"], "<=",
+                            ill_frac <= t["max_ill_conditioned_mismatch_fraction"]))
+        fail_map = well_bad
     else:
         n_ref = reference.converged_spp
         ref_var = reference.converged_variance
@@ -217,7 +236,7 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
             return t.get("regions", {}).get(region, {}).get(key, t[key])
 
         if mode == "exact":
-            inner = m & ~edges if name != "image" else m
+            inner = m & ~ill
             if not inner.any():
                 continue
             frac = float(fail_map[inner].mean())
@@ -255,7 +274,9 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
                                  ("mitsuba", "drjit", "variant", "created", "scene_digest")},
                                  "spp": reference.meta["images"]["exact" if mode == "exact" else "converged"]["spp"]})
     if artifacts_dir is not None:
-        verdict.artifacts = write_artifacts(Path(artifacts_dir), img, ref_img, fail_map, flip_map, masks)
+        verdict.artifacts = write_artifacts(Path(artifacts_dir), img, ref_img, fail_map, flip_map, masks,
+                                            reference.conditioning if mode == "exact" else None,
+                                            bad if mode == "exact" else None)
     return verdict
 
 
@@ -272,8 +293,13 @@ REGION_COLOURS = {"reflection": (60, 120, 255), "refraction": (0, 210, 210), "sh
                   "lit_diffuse": (90, 200, 90), "edges": (255, 220, 0), "background": (40, 40, 40)}
 
 
-def write_artifacts(folder: Path, img, ref, fail_map, flip_map, masks) -> dict[str, str]:
-    """Candidate, reference, difference (x16), FLIP, failing pixels and region masks, as EXR and PNG."""
+ILL_COLOURS = {"offset": (255, 150, 0), "edge": (0, 170, 255), "both": (200, 120, 255)}
+
+
+def write_artifacts(folder: Path, img, ref, fail_map, flip_map, masks, cond=None, mismatch=None) -> dict[str, str]:
+    """Candidate, reference, difference (x16), FLIP, failing pixels and region masks, as EXR and PNG; in
+    exact mode also the ill-conditioned layer (orange: offset-sensitive, blue: edge or tie, violet: both;
+    brighter where the candidate mismatches there)."""
     from scenes.images import srgb_encode, write_exr, write_png
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -303,6 +329,14 @@ def write_artifacts(folder: Path, img, ref, fail_map, flip_map, masks) -> dict[s
     put("regions_png", "regions.png", write_png, comp)
     for name, m in masks.items():
         put(f"mask_{name}_png", f"mask_{name}.png", write_png, (m * 255).astype(np.uint8))
+    if cond is not None:
+        layer = (srgb_encode(ref).mean(-1, keepdims=True) * 0.25).astype(np.uint8).repeat(3, -1)
+        for key, m in (("offset", cond.offset & ~cond.edge), ("edge", cond.edge & ~cond.offset),
+                       ("both", cond.offset & cond.edge)):
+            c = np.array(ILL_COLOURS[key], np.float64)
+            layer[m & ~mismatch] = (c * 0.45).astype(np.uint8)
+            layer[m & mismatch] = c.astype(np.uint8)
+        put("ill_png", "ill_conditioned.png", write_png, layer)
     return out
 
 

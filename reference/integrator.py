@@ -23,6 +23,13 @@ from .variant import mitsuba
 
 VERSION = 1  # bump when the integrator's output changes: stored references record it
 
+# Mitsuba's ray-start rule (mitsuba/core/math.h and render/interaction.h, 3.9.1): a secondary ray starts
+# (1 + max_i |p_i|) * RAY_EPSILON along the geometric normal, on the side it leaves by, and a shadow ray
+# stops short of its light by a relative SHADOW_EPSILON. ``offset_scale`` scales both: the conditioning
+# renders (reference/conditioning.py) use it to find the pixels whose value depends on that choice.
+RAY_EPSILON = 2.0 ** -24 * 1500
+SHADOW_EPSILON = 10 * RAY_EPSILON
+
 _classes: dict[str, type] = {}
 
 
@@ -44,8 +51,9 @@ def _define(mi, dr):
             self.n_lights = 0
             self.stack_size = 0
             self.shapes = []
+            self.offset_scale = 1.0
 
-        def configure(self, *, max_depth, background, ambient, n_lights, has_glass, shapes):
+        def configure(self, *, max_depth, background, ambient, n_lights, has_glass, shapes, offset_scale=1.0):
             self.max_depth = int(max_depth)
             self.background = mi.ScalarColor3f(*background)
             self.ambient = mi.ScalarColor3f(*ambient)
@@ -53,6 +61,7 @@ def _define(mi, dr):
             # Depth-first over a binary tree: at most one pending refraction per level.
             self.stack_size = self.max_depth if has_glass else 0
             self.shapes = list(shapes)
+            self.offset_scale = float(offset_scale)
             return self
 
         def aov_names(self):
@@ -62,6 +71,27 @@ def _define(mi, dr):
             return f"Whitted[max_depth={self.max_depth}]"
 
         # ---- shared pieces ------------------------------------------------------------------------
+        def _offset_p(self, si, d):
+            a = dr.abs(si.p)
+            mag = (1.0 + dr.maximum(dr.maximum(a.x, a.y), a.z)) * (RAY_EPSILON * self.offset_scale)
+            return dr.fma(dr.mulsign(mag, dr.dot(si.n, d)), si.n, si.p)
+
+        def _spawn(self, si, d):
+            """``si.spawn_ray`` with the start offset scaled by ``offset_scale`` (Mitsuba's own at 1)."""
+            if self.offset_scale == 1.0:
+                return si.spawn_ray(d)
+            return mi.Ray3f(self._offset_p(si, d), d)
+
+        def _spawn_to(self, si, target):
+            """``si.spawn_ray_to`` with both of its epsilons scaled by ``offset_scale``."""
+            if self.offset_scale == 1.0:
+                return si.spawn_ray_to(target)
+            o = self._offset_p(si, target - si.p)
+            d = target - o
+            dist = dr.norm(d)
+            # (ray, maxt): Ray3f(o, d, x) would take x for the time, not the distance
+            return mi.Ray3f(mi.Ray3f(o, d / dist), dist * (1.0 - SHADOW_EPSILON * self.offset_scale))
+
         def _shape_index(self, si, active):
             idx = mi.Float(0.0)
             for k, shape in enumerate(self.shapes):
@@ -78,7 +108,7 @@ def _define(mi, dr):
                 ds, w = em.sample_direction(si, mi.Point2f(0.5), active)
                 wo = si.to_local(ds.d)
                 facing = active & (wo.z * si.wi.z > 0) & (ds.pdf > 0)
-                blocked = scene.ray_test(si.spawn_ray_to(ds.p), facing)
+                blocked = scene.ray_test(self._spawn_to(si, ds.p), facing)
                 lit = facing & _not(blocked)
                 L += dr.select(lit, w * bsdf.eval(ctx, si, wo, lit), mi.Spectrum(0.0))
                 occluded.append(facing & blocked)
@@ -137,7 +167,7 @@ def _define(mi, dr):
 
                 push = is_glass & (dr.max(w_t) > 0)
                 if D > 0:
-                    rt = si.spawn_ray(si.to_world(bs_t.wo))
+                    rt = self._spawn(si, si.to_world(bs_t.wo))
                     for k in range(D):
                         sel = push & (sp == k)
                         so[k] = dr.select(sel, rt.o, so[k])
@@ -151,7 +181,7 @@ def _define(mi, dr):
                 cont = spec & (dr.max(w_next) > 0)
                 refl = refl | cont
                 wo_next = dr.select(mirror, bs_m.wo, bs_r.wo)
-                rn = si.spawn_ray(si.to_world(wo_next))
+                rn = self._spawn(si, si.to_world(wo_next))
                 o = dr.select(cont, rn.o, o)
                 d = dr.select(cont, rn.d, d)
                 thr = dr.select(cont, thr * w_next, thr)
@@ -193,7 +223,7 @@ def _define(mi, dr):
                 if bs.pdf <= 0 or dr.max(w) <= 0:
                     continue
                 info["refr" if comp == 1 else "refl"] = 1.0
-                L += w * self._trace(scene, si.spawn_ray(si.to_world(bs.wo)), depth + 1, info)
+                L += w * self._trace(scene, self._spawn(si, si.to_world(bs.wo)), depth + 1, info)
             return L
 
         def _sample_scalar(self, scene, ray):
@@ -212,7 +242,7 @@ def _define(mi, dr):
     return Whitted
 
 
-def make(scene, mi_scene):
+def make(scene, mi_scene, offset_scale: float = 1.0):
     """A configured Whitted integrator for ``scene`` (a scenes.Scene) and its loaded Mitsuba scene."""
     mi = mitsuba()
     import drjit as dr
@@ -224,4 +254,4 @@ def make(scene, mi_scene):
     return _classes[variant]().configure(
         max_depth=scene.render.max_depth, background=scene.render.background, ambient=scene.render.ambient,
         n_lights=len(scene.lights), has_glass=any(m.kind == "glass" for m in scene.materials.values()),
-        shapes=shapes)
+        shapes=shapes, offset_scale=offset_scale)

@@ -25,12 +25,15 @@ class MiRender:
     seed: int = 0
 
 
-def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None = None, seed: int = 0) -> MiRender:
+def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None = None, seed: int = 0,
+                   offset_scale: float = 1.0, shift: tuple[float, float] = (0.0, 0.0)) -> MiRender:
+    """The Whitted-like integrator's image and AOVs. ``offset_scale`` scales Mitsuba's ray-start offsets
+    and ``shift`` moves every sample point by (dx, dy) pixels: perturbations for reference/conditioning.py."""
     mi = mitsuba()
     spp = spp or scene.render.spp
     pattern = pattern or scene.render.pattern
-    mi_scene = translate.load(scene, pattern=pattern, spp=spp, seed=seed)
-    integ = integrator.make(scene, mi_scene)
+    mi_scene = translate.load(scene, pattern=pattern, spp=spp, seed=seed, shift=shift)
+    integ = integrator.make(scene, mi_scene, offset_scale=offset_scale)
     t0 = time.perf_counter()
     out = np.array(mi.render(mi_scene, integrator=integ, spp=spp, seed=seed), dtype=np.float32)
     seconds = time.perf_counter() - t0

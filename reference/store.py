@@ -7,6 +7,8 @@
   the per-sample variance of plain independent sampling, from 64 one-sample passes. An N-sample estimate
   by any sampler at least as good as independent sampling has a variance of at most var / N; stratified
   passes cannot give that number (stratification helps more as spp grows).
+- ``conditioning.exr``: the exact reference's ill-conditioned pixels (``reference.conditioning``): channels
+  ``offset`` and ``edge`` (0 or 1) and ``spread``; made and required together with ``exact.exr``.
 - ``meta.json``: scene digest, integrator/translator versions, Mitsuba and Dr.Jit versions, variant,
   spp, pattern, seeds, render time, and the sha256 of each image file. Written last.
 
@@ -31,7 +33,7 @@ import scenes
 from scenes import Scene
 from scenes.images import read_exr, write_exr
 
-from . import integrator
+from . import conditioning, integrator
 from .render import render_whitted
 
 STORE = Path(__file__).resolve().parent / "images"
@@ -76,12 +78,22 @@ def read_meta(scene: Scene) -> dict | None:
         return None
 
 
+def _files(kinds) -> tuple[str, ...]:
+    """The stored images behind ``kinds``: the exact reference always comes with its conditioning mask."""
+    out = []
+    for kind in kinds:
+        out.append(kind)
+        if kind == "exact":
+            out.append("conditioning")
+    return tuple(out)
+
+
 def status(scene: Scene, kinds=KINDS) -> Status:
     key = scene_key(scene.path)
     meta = read_meta(scene)
     if meta is None:
         return Status(key, "missing", "no meta.json")
-    for kind in kinds:
+    for kind in _files(kinds):
         f = folder(scene) / f"{kind}.exr"
         if kind not in meta.get("images", {}) or not f.exists():
             return Status(key, "missing", f"no {kind} reference")
@@ -108,6 +120,7 @@ class Reference:
     converged_variance: np.ndarray | None = None  # variance of the stored converged mean (H x W x 3)
     sample_variance: np.ndarray | None = None  # per-sample variance of independent sampling (H x W x 3)
     converged_spp: int = 0
+    conditioning: "conditioning.Conditioning | None" = None  # the exact image's ill-conditioned pixels
 
 
 class MissingReference(LookupError):
@@ -125,6 +138,8 @@ def load(scene: Scene, kinds=KINDS) -> Reference:
     if "exact" in kinds:
         ref.exact = read_exr(d / "exact.exr")
         ref.aovs = {n: read_exr(d / "exact.exr", n) for n in meta["images"]["exact"]["aovs"]}
+        ref.conditioning = conditioning.Conditioning.from_channels(
+            {n: read_exr(d / "conditioning.exr", n) for n in conditioning.CHANNELS})
     if "converged" in kinds:
         ref.converged = read_exr(d / "converged.exr")
         ref.sample_variance = np.stack([read_exr(d / "converged.exr", f"var_{c}") for c in "RGB"], axis=-1)
@@ -172,6 +187,18 @@ def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CO
     return mean.astype(np.float32), mean_var.astype(np.float32), sample_var.astype(np.float32), info
 
 
+def measure_conditioning(scene: Scene, exact: np.ndarray, spp: int):
+    """The conditioning mask of an exact image, at the exact gate's default tolerance, and its record."""
+    from .gate import thresholds
+    t = thresholds(scene.name, "exact")
+    cond = conditioning.measure(scene, exact, spp=spp, atol=t["atol"], rtol=t["rtol"])
+    info = {"spp": spp, "atol": t["atol"], "rtol": t["rtol"], "offset_scales": list(conditioning.OFFSET_SCALES),
+            "shift_pixels": conditioning.SHIFT, "shift_offset_scales": list(conditioning.SHIFT_OFFSET_SCALES),
+            "fractions": {c: float(getattr(cond, c).mean()) for c in conditioning.CAUSES},
+            "ill_fraction": float(cond.ill.mean())}
+    return cond, info
+
+
 def _write_json(path: Path, data: dict) -> None:
     fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
     with os.fdopen(fd, "w") as f:
@@ -193,6 +220,12 @@ def update(scene: Scene, kinds=KINDS, progress=None) -> dict:
         write_exr(d / "exact.exr", r.image, extra=r.aovs)
         images["exact"] = {"spp": r.spp, "pattern": r.pattern, "seed": r.seed, "seconds": r.seconds,
                            "aovs": list(r.aovs), "sha256": _sha(d / "exact.exr")}
+        t1 = time.perf_counter()
+        cond, info = measure_conditioning(scene, r.image, r.spp)
+        write_exr(d / "conditioning.exr", np.repeat(cond.ill[..., None].astype(np.float32), 3, -1),
+                  extra=cond.channels())
+        images["conditioning"] = {**info, "seconds": time.perf_counter() - t1,
+                                  "sha256": _sha(d / "conditioning.exr")}
     if "converged" in kinds:
         mean, mean_var, var, info = render_converged(scene, progress=progress)
         extra = {f"var_{c}": var[..., i] for i, c in enumerate("RGB")}

@@ -28,12 +28,18 @@ def camera_clip(scene: Scene) -> tuple[float, float]:
     return 1e-5 * dist, 1e6 * dist
 
 
-def sensor_dict(scene: Scene, sampler: dict) -> dict:
+def sensor_dict(scene: Scene, sampler: dict, shift: tuple[float, float] = (0.0, 0.0)) -> dict:
+    """The camera; ``shift`` moves every sample point by (dx, dy) pixels (the conditioning renders)."""
     mi = mitsuba()
     c = scene.camera
     near, far = camera_clip(scene)
+    extra = {}
+    if shift != (0.0, 0.0):
+        # Mitsuba's principal point offset is a fraction of the film: a sample at raster x then sees what
+        # lies at x + offset_x * width (measured with Sensor.sample_ray).
+        extra = {"principal_point_offset_x": shift[0] / c.width, "principal_point_offset_y": shift[1] / c.height}
     return {
-        "type": "perspective", "fov": float(c.fov_y), "fov_axis": "y", "near_clip": near, "far_clip": far,
+        "type": "perspective", "fov": float(c.fov_y), "fov_axis": "y", "near_clip": near, "far_clip": far, **extra,
         "to_world": mi.ScalarTransform4f().look_at(origin=list(c.eye), target=list(c.look_at), up=list(c.up)),
         "film": {"type": "hdrfilm", "width": c.width, "height": c.height, "rfilter": {"type": "box"},
                  "pixel_format": "rgb", "component_format": "float32"},
@@ -96,13 +102,13 @@ def shape_name(i: int) -> str:
 
 
 def scene_dict(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environment: bool = False,
-               area_light_radius: float | None = None) -> dict:
+               area_light_radius: float | None = None, shift: tuple[float, float] = (0.0, 0.0)) -> dict:
     """The Mitsuba scene. ``environment`` adds the background as a constant emitter, and
     ``area_light_radius`` turns each point light into a small sphere light of the same intensity
     (radiance I / (pi r^2)): both only for Mitsuba's `path` comparison, where they make indirect light
     and caustics visible. The Whitted reference never uses them."""
     mi = mitsuba()
-    d: dict = {"type": "scene", "sensor": sensor_dict(scene, sampler_dict(pattern, spp, seed))}
+    d: dict = {"type": "scene", "sensor": sensor_dict(scene, sampler_dict(pattern, spp, seed), shift)}
     for i, light in enumerate(scene.lights):
         if light.kind == "point" and area_light_radius:
             r = float(area_light_radius)
@@ -139,7 +145,7 @@ def scene_dict(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environme
 
 
 def load(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environment: bool = False,
-         area_light_radius: float | None = None):
+         area_light_radius: float | None = None, shift: tuple[float, float] = (0.0, 0.0)):
     mi = mitsuba()
     return mi.load_dict(scene_dict(scene, pattern=pattern, spp=spp, seed=seed, environment=environment,
-                                   area_light_radius=area_light_radius))
+                                   area_light_radius=area_light_radius, shift=shift))
