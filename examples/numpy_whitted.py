@@ -29,6 +29,10 @@ import numpy as np
 
 EPS = 1e-4  # how far a secondary ray starts off the surface, relative to max(1, |p|): a typical choice
 LEAF = 16  # triangles per BVH leaf
+# Bugs a student might write, planted on request (--fault) so that the suite's tests can show the gate
+# catching them and naming the right region; never set by default.
+FAULTS = ("eta_inverted", "no_shadows", "fresnel_constant", "reflect_off_axis", "shadow_offset")
+FAULT = set()
 
 
 def normalize(v):
@@ -214,7 +218,9 @@ def direct_light(scene, p, nf, albedo, weight, lights, ambient):
         cos = dot(nf, l)
         facing = cos > 0
         lit = facing.copy()
-        lit[facing] = ~scene.occluded(origin[facing], l[facing], dist[facing])
+        if "no_shadows" not in FAULT:
+            start = origin if "shadow_offset" not in FAULT else origin + nf * 0.05  # starts far off the surface
+            lit[facing] = ~scene.occluded(start[facing], l[facing], dist[facing])
         L = L + np.where(lit[:, None], albedo / np.pi * power * cos[:, None], 0)
     return L * weight
 
@@ -277,6 +283,8 @@ def render(data, spp, pattern, seed):
         p, d, nf, w, sample, shape, front = p[spec], d[spec], nf[spec], w[spec], sample[spec], shape[spec], front[spec]
         kind = kind[spec]
         refl_d = normalize(d - 2 * dot(d, nf)[:, None] * nf)
+        if "reflect_off_axis" in FAULT:  # the mirror direction tilted by about 3 degrees
+            refl_d = normalize(refl_d + 0.05 * np.cross(nf, [0.0, 0.0, 1.0]) + 0.05 * np.cross(nf, [1.0, 0.0, 0.0]))
         refl_w = w.copy()
         mirror = kind == "mirror"
         for x in np.unique(shape[mirror]):
@@ -286,14 +294,14 @@ def render(data, spp, pattern, seed):
         ior_in = np.array([scene.materials[scene.shapes[x]["material"]].get("ior_inside", 1.0) for x in shape])
         ior_out = np.array([scene.materials[scene.shapes[x]["material"]].get("ior_outside", 1.0) for x in shape])
         n1, n2 = np.where(front, ior_out, ior_in), np.where(front, ior_in, ior_out)
-        eta = n1 / n2
+        eta = n1 / n2 if "eta_inverted" not in FAULT else n2 / n1
         cos_i = np.minimum(1.0, np.abs(dot(d, nf)))
         sin2_t = eta * eta * (1 - cos_i * cos_i)
         tir = sin2_t >= 1
         cos_t = np.sqrt(np.maximum(0.0, 1 - sin2_t))
         rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t)
         rp = (n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t)
-        F = np.where(tir, 1.0, 0.5 * (rs * rs + rp * rp))
+        F = np.where(tir, 1.0, 0.5 * (rs * rs + rp * rp) if "fresnel_constant" not in FAULT else 0.1)
         refl_w[glass] *= F[glass, None]
         refr = glass & ~tir
         refr_d = normalize(eta[:, None] * d + (eta * cos_i - cos_t)[:, None] * nf)
@@ -320,7 +328,9 @@ def main(argv=None) -> int:
     ap.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's)")
     ap.add_argument("--pattern", choices=("centers", "jittered"), default=None)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fault", action="append", choices=FAULTS, default=[], help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    FAULT.update(args.fault)
     with open(args.scene) as fh:
         data = json.load(fh)
     spp = args.spp or data["render"]["spp"]

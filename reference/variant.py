@@ -9,6 +9,7 @@ from __future__ import annotations
 import glob
 import os
 import re
+import threading
 from dataclasses import dataclass
 
 _SEARCH = ["/usr/lib/x86_64-linux-gnu/libLLVM.so.*", "/usr/lib/x86_64-linux-gnu/libLLVM-*.so*",
@@ -51,10 +52,18 @@ def _gpu_present() -> bool:
 
 
 _chosen: Choice | None = None
+_lock = threading.RLock()  # threads that render at once must not import Mitsuba half-way for each other
 
 
 def choose() -> Choice:
     """Sets the variant (once per process) and returns it with the reason."""
+    if _chosen is not None:
+        return _chosen
+    with _lock:
+        return _choose()
+
+
+def _choose() -> Choice:
     global _chosen
     if _chosen is not None:
         return _chosen

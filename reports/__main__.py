@@ -1,6 +1,10 @@
 """``python -m reports``: the main job. Renders every canonical scene with the tracer, checks it against
 its stored reference (making missing ones), writes ``out/report/index.html`` with ``results.json`` beside
-it, prints a summary, and exits 1 when any scene fails."""
+it, prints a summary, and exits 1 when any scene fails.
+
+``--tracer-cmd "prog {scene_json} {out} --spp {spp}" --pattern centers|jittered`` gates another program
+instead (see reference/external.py for the placeholders). Exit codes: 0 every check passed, 1 a check
+failed (or the tracer failed on a scene), 2 a usage or set-up error."""
 from __future__ import annotations
 
 import argparse
@@ -13,14 +17,46 @@ ROOT = Path(__file__).resolve().parents[1]
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m reports", description=__doc__.splitlines()[0])
     ap.add_argument("scenes", nargs="*", help="scene files (default: every canonical scene)")
-    ap.add_argument("--out", default=str(ROOT / "out" / "report"), help="report folder (default: out/report)")
+    ap.add_argument("--out", default=str(Path("out") / "report"), help="report folder (default: out/report)")
     ap.add_argument("--update-references", action="store_true", help="re-render stale references first")
     ap.add_argument("--path-spp", type=int, default=64, help="spp of the path-traced comparison (0: skip it)")
     ap.add_argument("--threads", type=int, default=None)
-    args = ap.parse_args(argv)
+    g = ap.add_argument_group("another tracer")
+    g.add_argument("--tracer-cmd", help='gate this command instead of the built-in tracer, e.g. '
+                   '"prog {scene_json} {out} --spp {spp}"')
+    g.add_argument("--pattern", choices=("centers", "jittered"),
+                   help="its sample pattern: centers (gated exact) or jittered (gated statistically); "
+                        "undeclared: centers is assumed and the report says so")
+    g.add_argument("--label", default="external", help="its name in the report (letters, digits, - and _)")
+    g.add_argument("--spp", type=int, help="samples per pixel asked of it (default: the scene's own for "
+                   "centers, gate.toml's for jittered)")
+    g.add_argument("--tracer-timeout", type=float, default=600.0, help="seconds per scene before it is killed")
+    ap.add_argument("--junit-xml", help="also write a JUnit XML file: one test case per scene and mode")
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as exc:  # argparse's own usage errors already exit 2
+        return int(exc.code or 0)
+
+    import re
 
     import scenes
-    from . import build, html
+    from reference import external
+    from . import build, html, junit
+
+    tracer = None
+    if args.tracer_cmd is not None:
+        if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", args.label):
+            print(f"--label: letters, digits, '-' and '_' only (got {args.label!r})", file=sys.stderr)
+            return 2
+        try:
+            tracer = external.Tracer(args.tracer_cmd, pattern=args.pattern, label=args.label, spp=args.spp,
+                                     timeout=args.tracer_timeout)
+        except external.UsageError as exc:
+            print(exc, file=sys.stderr)
+            return 2
+    elif args.pattern or args.spp:
+        print("--pattern and --spp describe a tracer given with --tracer-cmd", file=sys.stderr)
+        return 2
 
     paths = [Path(p) for p in args.scenes] or scenes.canonical()
     missing = [p for p in paths if not p.is_file()]
@@ -30,7 +66,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     try:
         results = build.run(paths, build.Options(out=out, update_references=args.update_references,
-                                                 path_spp=args.path_spp, threads=args.threads))
+                                                 path_spp=args.path_spp, threads=args.threads, tracer=tracer))
     except build.ReportError as exc:
         print(exc, file=sys.stderr)
         return 2
@@ -38,6 +74,12 @@ def main(argv=None) -> int:
         print("interrupted", file=sys.stderr)
         return 130
     index = html.write(results, out)
+    if args.junit_xml:
+        try:
+            junit.write(results, Path(args.junit_xml))
+        except OSError as exc:
+            print(f"{args.junit_xml}: cannot write ({exc.strerror or exc})", file=sys.stderr)
+            return 2
     print(summary_table(results))
     print(f"\nreport: {index}")
     return 0 if results["summary"]["failed"] == 0 else 1
@@ -45,15 +87,23 @@ def main(argv=None) -> int:
 
 def summary_table(results: dict) -> str:
     rows = [("scene", "exact", "statistical", "tracer s", "Mrays/s", "Mitsuba s", "worst check")]
+
+    def verdict(v, mode):
+        if mode not in v:
+            return "-" if mode not in results.get("tracer", {}).get("modes", [mode]) else "FAIL"
+        return "pass" if v[mode].get("passed") else "FAIL"
+
     for s in sorted(results["scenes"], key=lambda s: (s["passed"], s["name"])):
         v = s.get("verdicts", {})
         w = s.get("worst")
-        worst = (f"{w['region']}: {w['metric']} {w['value']:.3g} ({w['op']} {w['threshold']:.3g})" if w
-                 else "error (below)")
-        rows.append((s["name"], "pass" if v.get("exact", {}).get("passed") else "FAIL",
-                     "pass" if v.get("statistical", {}).get("passed") else "FAIL",
-                     f"{s['tracer']['seconds']:.3f}" if s.get("tracer") else "-",
-                     f"{s['tracer']['rays_per_second'] / 1e6:.1f}" if s.get("tracer") else "-",
+        if w and w.get("value") is not None:
+            worst = f"{w['region']}: {w['metric']} {w['value']:.3g} ({w['op']} {w['threshold']:.3g})"
+        else:
+            worst = "error (below)"
+        rows.append((s["name"], verdict(v, "exact"), verdict(v, "statistical"),
+                     f"{s['tracer']['seconds']:.3f}" if (s.get("tracer") or {}).get("seconds") else "-",
+                     f"{s['tracer']['rays_per_second'] / 1e6:.1f}" if (s.get("tracer") or {}).get("rays_per_second")
+                     else "-",
                      f"{s['mitsuba']['seconds']:.3f}" if s.get("mitsuba") else "-", worst))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
@@ -63,6 +113,11 @@ def summary_table(results: dict) -> str:
         lines.append("\nerrors:")
         lines += [f"  {e}" for e in errors]
     sm = results["summary"]
+    t = results.get("tracer", {})
+    if t.get("external"):
+        lines.append(f"\ntracer under test: {t['label']} ({t['command']}), pattern {t['pattern']}")
+        if t.get("note"):
+            lines.append(f"note: {t['note']}")
     lines.append(f"\n{sm['passed']} of {sm['scenes']} scenes pass; Mitsuba {results['versions']['variant']}"
                  f" ({results['versions']['variant_reason']}); {results['seconds']:.1f} s")
     return "\n".join(lines)

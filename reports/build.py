@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 import scenes
-from scenes.images import srgb_encode, write_png
+from reference import external
+from scenes.images import ImageError, srgb_encode, write_png
 
 MARKER = ".whitted-report"
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,6 +78,24 @@ class Options:
     path_spp: int = 64
     threads: int | None = None
     candidate_fn: object = None  # (scene, mode) -> gate.Candidate; the built-in tracer when None
+    tracer: object = None  # a reference.external.Tracer: gate that program instead of the built-in tracer
+
+
+def tracer_info(opts: Options) -> dict:
+    """Who is under test, for the report's header and results.json."""
+    t = opts.tracer
+    if t is None:
+        return {"label": "built-in tracer", "command": None, "pattern": "centers (exact) and jittered (statistical)",
+                "modes": ["exact", "statistical"], "note": None, "external": False}
+    return {"label": t.label, "command": t.command, "pattern": t.effective_pattern, "declared_pattern": t.pattern,
+            "modes": [t.mode], "note": t.note(), "external": True, "spp": t.spp, "timeout": t.timeout}
+
+
+def _error_verdict(scene_name: str, mode: str, message: str) -> dict:
+    """A mode that could not be compared (the tracer failed): a failed verdict with one line saying why."""
+    return {"scene": scene_name, "mode": mode, "passed": False, "error": message, "checks": [], "regions": {},
+            "summary": {"mode": mode}, "artifacts": {}, "failures": [message],
+            "worst": {"region": "tracer", "metric": "error", "value": None, "threshold": None, "op": message}}
 
 
 def builtin_candidate(scene, mode: str, threads=None, progress=None):
@@ -141,24 +160,43 @@ def run_scene(path: Path, opts: Options, bar=None) -> dict:
     elif st.state == "stale":
         entry["errors"].append(f"reference is stale ({st.why}): run python -m reference update {entry['path']}")
         return entry
-    ref = store.load(scene)
+    try:
+        ref = store.load(scene)
+    except (store.MissingReference, ImageError, OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        entry["errors"].append(f"the stored reference cannot be read ({exc}); repair it with: "
+                               f"python -m reference update --force {entry['path']}")
+        return entry
     entry["reference"] = {k: ref.meta.get(k) for k in ("mitsuba", "drjit", "variant", "created")}
     entry["reference"]["exact_spp"] = ref.meta["images"]["exact"]["spp"]
     entry["reference"]["converged_spp"] = ref.meta["images"]["converged"]["spp"]
     folder = opts.out / "scenes" / scene.name
     passed = True
-    for mode in ("exact", "statistical"):
-        if opts.candidate_fn is not None:
-            cand, stats = opts.candidate_fn(scene, mode), {}
-        else:
-            def progress(done, total):
-                if bar is not None:
-                    bar.set_postfix_str(f"{scene.name} {mode} {100 * done // max(total, 1)}%")
-            cand, stats = builtin_candidate(scene, mode, opts.threads, progress)
-        v = gate.evaluate(scene, cand, ref, mode=mode, artifacts_dir=folder / mode)
+    modes = ("exact", "statistical") if opts.tracer is None else (opts.tracer.mode,)
+    for mode in modes:
+        ref_m, note = ref, None
+        try:
+            if opts.tracer is not None:
+                cand, stats, ref_m = external_candidate(opts.tracer, scene, mode, folder / "tracer" / mode)
+            elif opts.candidate_fn is not None:
+                cand, stats = opts.candidate_fn(scene, mode), {}
+            else:
+                def progress(done, total):
+                    if bar is not None:
+                        bar.set_postfix_str(f"{scene.name} {mode} {100 * done // max(total, 1)}%")
+                cand, stats = builtin_candidate(scene, mode, opts.threads, progress)
+        except external.TracerError as exc:
+            msg = f"{opts.tracer.label}: {exc}"
+            entry["errors"].append(f"{mode}: {msg}")
+            entry["verdicts"][mode] = _error_verdict(scene.name, mode, msg)
+            passed = False
+            continue
+        v = gate.evaluate(scene, cand, ref_m, mode=mode, artifacts_dir=folder / mode)
+        if not v.passed and opts.tracer is not None:
+            note = external.diagnose(cand.image, ref_m.exact if mode == "exact" else ref_m.converged)
         d = v.to_dict()
         d["artifacts"] = {k: os.path.relpath(p, opts.out) for k, p in v.artifacts.items()}
         d["render_stats"] = stats
+        d["diagnosis"] = note
         entry["verdicts"][mode] = d
         passed &= v.passed
     masks = regions.regions(ref.aovs, len(scene.lights))
@@ -172,13 +210,27 @@ def run_scene(path: Path, opts: Options, bar=None) -> dict:
             entry["path_traced"] = pt
     except Exception as exc:  # information only: never hides the gate's verdict
         entry["errors"].append(f"Mitsuba comparison failed: {exc}")
-    exact_stats = entry["verdicts"]["exact"]["render_stats"]
-    entry["tracer"] = {"seconds": exact_stats.get("seconds"), "rays_per_second": exact_stats.get("rays_per_second"),
-                       "threads": exact_stats.get("threads"), "rays": exact_stats.get("rays")}
+    first = entry["verdicts"][modes[0]].get("render_stats") or {}
+    entry["tracer"] = {"seconds": first.get("seconds"), "rays_per_second": first.get("rays_per_second"),
+                       "threads": first.get("threads"), "rays": first.get("rays")}
     entry["passed"] = passed
-    worst = [entry["verdicts"][m]["worst"] for m in ("exact", "statistical") if not entry["verdicts"][m]["passed"]]
-    entry["worst"] = worst[0] if worst else entry["verdicts"]["exact"]["worst"]
+    worst = [entry["verdicts"][m]["worst"] for m in modes if not entry["verdicts"][m]["passed"]]
+    entry["worst"] = worst[0] if worst else entry["verdicts"][modes[0]]["worst"]
     return entry
+
+
+def external_candidate(t, scene, mode: str, folder: Path):
+    """Runs an external tracer for one mode: its Candidate, its stats, and the reference to compare with
+    (exact: the reference at the tracer's own k x k centres, made on demand)."""
+    from reference import cache, gate
+    spp = t.spp_for(scene)
+    ref = cache.exact_reference(scene, spp) if mode == "exact" else None
+    img, seconds = t.render(scene, folder, spp=spp, seed=0)
+    cand = gate.Candidate(img, spp, t.effective_pattern, None, label=t.label, seconds=seconds)
+    if ref is None:
+        from reference import store
+        ref = store.load(scene)
+    return cand, {"seconds": seconds, "spp": spp}, ref
 
 
 def load_optional(path: Path):
@@ -193,7 +245,8 @@ def run(paths: list[Path], opts: Options) -> dict:
     prepare_folder(opts.out)
     t0 = time.perf_counter()
     results = {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-               "git_commit": git_commit(), "machine": machine(), "versions": versions(), "scenes": []}
+               "git_commit": git_commit(), "machine": machine(), "versions": versions(),
+               "tracer": tracer_info(opts), "scenes": []}
     bar = tqdm(paths, desc="scenes", unit="scene", disable=None)
     for p in bar:
         bar.set_postfix_str(p.stem)

@@ -1,19 +1,20 @@
 """Options of the test suite and shared fixtures.
 
---tracer-cmd "prog {scene} {out}"  gate another tracer: it must write a linear EXR to {out}; {spp} and
-                                   {seed} are filled in too. Its images are checked in statistical mode.
---tracer-spp N                     samples per pixel asked of that tracer (default: gate.toml's spp)
+--tracer-cmd "prog {scene_json} {out} --spp {spp}"  gate another tracer (reference/external.py lists the
+                                   placeholders): it must write a linear EXR to {out}
+--tracer-pattern centers|jittered  its sample pattern: centers is gated in exact mode (against a reference at
+                                   its own k x k centres), jittered statistically; undeclared: centers
+--tracer-spp N                     samples per pixel asked of it (default: the scene's, or gate.toml's)
+--tracer-timeout S                 seconds per scene before it is killed (default 600)
+--tracer-label NAME                its name in messages and under out/gate/<scene>/
 --update-references                regenerate missing or stale references before the gate runs
 """
 from __future__ import annotations
 
 import os
-import shlex
-import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,8 +23,12 @@ OUT = ROOT / "out" / "gate"
 
 def pytest_addoption(parser):
     g = parser.getgroup("whitted gate")
-    g.addoption("--tracer-cmd", default=None, help='external tracer, e.g. "prog {scene} {out}" writing an EXR')
+    g.addoption("--tracer-cmd", default=None, help='external tracer, e.g. "prog {scene_json} {out}" writing an EXR')
+    g.addoption("--tracer-pattern", default=None, choices=("centers", "jittered"),
+                help="its sample pattern (centers: exact mode; jittered: statistical)")
     g.addoption("--tracer-spp", type=int, default=None, help="spp asked of the external tracer")
+    g.addoption("--tracer-timeout", type=float, default=600.0, help="seconds per scene before it is killed")
+    g.addoption("--tracer-label", default="external", help="its name in messages and artifact folders")
     g.addoption("--update-references", action="store_true", help="regenerate missing or stale references first")
 
 
@@ -42,29 +47,19 @@ def update_references(request):
     return request.config.getoption("--update-references")
 
 
-class ExternalTracer:
-    """Runs a command that renders a scene to an EXR; the gate's pluggable tracer."""
-
-    def __init__(self, template: str, spp: int | None):
-        self.template = template
-        self.spp = spp
-
-    def render(self, scene, out: Path, spp: int, seed: int = 0):
-        from scenes.images import read_exr
-        cmd = self.template.format(scene=shlex.quote(str(scene.path)), out=shlex.quote(str(out)), spp=spp, seed=seed)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        if out.exists():
-            out.unlink()
-        proc = subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=600)
-        if proc.returncode != 0:
-            pytest.fail(f"{scene.name}: tracer command failed ({proc.returncode}): {cmd}\n{proc.stderr[-2000:]}")
-        return read_exr(out)
-
-
 @pytest.fixture(scope="session")
 def external_tracer(request):
+    """The tracer given with --tracer-cmd, as a reference.external.Tracer (None: the built-in one)."""
     cmd = request.config.getoption("--tracer-cmd")
-    return ExternalTracer(cmd, request.config.getoption("--tracer-spp")) if cmd else None
+    if not cmd:
+        return None
+    from reference.external import Tracer, UsageError
+    o = request.config.getoption
+    try:
+        return Tracer(cmd, pattern=o("--tracer-pattern"), label=o("--tracer-label"), spp=o("--tracer-spp"),
+                      timeout=o("--tracer-timeout"))
+    except UsageError as exc:
+        raise pytest.UsageError(str(exc)) from None
 
 
 @pytest.fixture(scope="session")

@@ -57,20 +57,35 @@ def check(scene, candidate, mode, artifacts=True):
     return v
 
 
+def gate_external(t, scene, mode, out=OUT):
+    """Gates an external tracer (reference.external.Tracer) on one scene: the same route as the main job."""
+    from reports.build import external_candidate
+    from reference.external import TracerError, diagnose
+    try:
+        cand, _, ref = external_candidate(t, scene, mode, out / scene.name / t.label / mode)
+    except TracerError as exc:
+        pytest.fail(f"{scene.name} ({mode}): {t.label}: {exc}", pytrace=False)
+    v = gate.evaluate(scene, cand, ref, mode=mode)
+    if not v.passed:
+        v = gate.evaluate(scene, cand, ref, mode=mode, artifacts_dir=out / scene.name / t.label / mode)
+        note = diagnose(cand.image, ref.exact if mode == "exact" else ref.converged)
+        if note:
+            v.checks.append(gate.Check("image", note, 0.0, 0.0, "<=", False))
+    return v
+
+
 @pytest.mark.parametrize("mode", ["exact", "statistical"])
 @pytest.mark.parametrize("path", CANONICAL, ids=lambda p: p.stem)
 def test_gate(path, mode, external_tracer):
     scene = scenes.load(path)
     if external_tracer is not None:
-        if mode == "exact":
-            pytest.skip("an external tracer does not trace the reference's own sample points: "
-                        "it is gated in statistical mode only")
-        spp = external_tracer.spp or gate.thresholds(scene.name, mode)["spp"]
-        img = external_tracer.render(scene, OUT / scene.name / "external.exr", spp=spp)
-        cand = gate.Candidate(img, spp, "external", None, label="external")
+        if mode != external_tracer.mode:
+            pytest.skip(f"the tracer declares the {external_tracer.effective_pattern} pattern: gated in "
+                        f"{external_tracer.mode} mode only (a deterministic pattern is no unbiased estimator, "
+                        "and random samples are not the reference's points)")
+        v = gate_external(external_tracer, scene, mode)
     else:
-        cand = builtin_candidate(scene, mode)
-    v = check(scene, cand, mode)
+        v = check(scene, builtin_candidate(scene, mode), mode)
     assert v.passed, v.message()
 
 
@@ -169,32 +184,3 @@ def test_gate_refuses_a_nan_image():
         gate.evaluate(scene, cand, ref, mode="exact")
 
 
-EXTERNAL_OK = f"{sys.executable} -m tracer render {{scene}} -o {{out}} --spp {{spp}} --pattern jittered --seed {{seed}} --force"
-EXTERNAL_WRONG = (f"{sys.executable} -c \"import sys, numpy as np; from scenes.images import read_exr, write_exr; "
-                  "import subprocess; subprocess.run([sys.executable, '-m', 'tracer', 'render', sys.argv[1], '-o', sys.argv[2], "
-                  "'--spp', '16', '--pattern', 'jittered', '--force'], check=True); "
-                  "write_exr(sys.argv[2], read_exr(sys.argv[2]) * 1.05)\" {scene} {out}")
-
-
-def test_an_external_tracer_can_be_gated(tmp_path):
-    from conftest import ExternalTracer
-    for cmd, should_pass in ((EXTERNAL_OK, True), (EXTERNAL_WRONG, False)):
-        scene = scenes.load(ROOT / "scenes/canonical/mirror_sphere.toml")
-        img = ExternalTracer(cmd, None).render(scene, tmp_path / "x.exr", spp=16)
-        v = gate.evaluate(scene, gate.Candidate(img, 16, "external", None, label="external"), load_reference(scene),
-                          mode="statistical")
-        assert v.passed == should_pass, v.message()
-
-
-@pytest.mark.slow
-def test_tracer_cmd_option_end_to_end():
-    """pytest --tracer-cmd runs the parametrized gate against another program."""
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_gate.py::test_gate",
-                        "-k", "glass_prism", "--tracer-cmd", EXTERNAL_OK],
-                       cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stdout[-3000:]
-    assert "1 passed, 1 skipped" in r.stdout
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_gate.py::test_gate",
-                        "-k", "glass_prism and statistical", "--tracer-cmd", EXTERNAL_WRONG],
-                       cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 1 and "glass_prism (statistical): FAILED" in r.stdout

@@ -1,0 +1,166 @@
+"""Any tracer, as a separate program: run its command on a scene, check what it wrote, make a Candidate.
+
+A tracer is declared by a command template and its sample pattern:
+- ``centers``: deterministic k x k sub-pixel centres (spp = k^2): gated in exact mode, against a reference
+  traced at those very points (``reference.cache``) with its own conditioning mask;
+- ``jittered``: unbiased random sampling: gated statistically against the converged reference.
+A deterministic pattern is not an unbiased estimator of a pixel's mean, so it is never given the t-test.
+
+Placeholders in the template: ``{scene}`` (the TOML file), ``{scene_json}`` (the JSON export, every default
+filled in, meshes inline), ``{out}`` (the linear RGB EXR to write), ``{spp}``, ``{seed}``, ``{pattern}``,
+``{width}``, ``{height}``. Values are shell-quoted; the command runs through the shell.
+
+Every way a tracer can fail becomes one ``TracerError`` line: the command is missing or exits non-zero (with
+the tail of its stderr), times out, writes nothing, writes a PNG or another non-EXR file, a wrong resolution,
+wrong channels, or NaN/Inf pixels.
+"""
+from __future__ import annotations
+
+import os
+import shlex
+import signal
+import string
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+PATTERNS = ("centers", "jittered")
+PLACEHOLDERS = ("scene", "scene_json", "out", "spp", "seed", "pattern", "width", "height")
+EXR_MAGIC = b"\x76\x2f\x31\x01"
+PNG_MAGIC = b"\x89PNG"
+DEFAULT_TIMEOUT = 600.0
+
+
+class TracerError(RuntimeError):
+    """What went wrong with one run of an external tracer, in one line."""
+
+
+class UsageError(ValueError):
+    """A tracer declaration that cannot work (unknown placeholder, pattern, spp)."""
+
+
+@dataclass
+class Tracer:
+    command: str
+    pattern: str | None = None  # as declared; None: undeclared (assumed centers, and the report says so)
+    label: str = "external"
+    spp: int | None = None  # None: the scene's own spp (centers) or gate.toml's (jittered)
+    timeout: float = DEFAULT_TIMEOUT
+
+    def __post_init__(self):
+        if self.pattern is not None and self.pattern not in PATTERNS:
+            raise UsageError(f"--pattern: must be one of {', '.join(PATTERNS)} (got {self.pattern!r})")
+        fields = {f for _, f, _, _ in string.Formatter().parse(self.command) if f is not None}
+        unknown = sorted(fields - set(PLACEHOLDERS))
+        if unknown:
+            raise UsageError(f"--tracer-cmd: unknown placeholder {{{unknown[0]}}} (known: "
+                             + ", ".join("{" + p + "}" for p in PLACEHOLDERS) + ")")
+        if "out" not in fields:
+            raise UsageError("--tracer-cmd: the command must contain {out}, the EXR it writes")
+        if "scene" not in fields and "scene_json" not in fields:
+            raise UsageError("--tracer-cmd: the command must contain {scene} or {scene_json}")
+        if self.spp is not None and not 1 <= self.spp <= 65536:
+            raise UsageError(f"--spp: must be from 1 to 65536 (got {self.spp})")
+        if self.spp is not None and self.effective_pattern == "centers" and round(self.spp ** 0.5) ** 2 != self.spp:
+            raise UsageError(f"--spp: the centers pattern needs a perfect square (got {self.spp})")
+        if not self.timeout > 0:
+            raise UsageError(f"--tracer-timeout: must be positive (got {self.timeout})")
+
+    @property
+    def effective_pattern(self) -> str:
+        return self.pattern or "centers"
+
+    @property
+    def mode(self) -> str:
+        return "exact" if self.effective_pattern == "centers" else "statistical"
+
+    def note(self) -> str | None:
+        if self.pattern is None:
+            return ("sample pattern not declared: assumed 'centers' (deterministic k x k sub-pixel centres, "
+                    "gated in exact mode); declare --pattern jittered if the tracer samples at random")
+        return None
+
+    def spp_for(self, scene) -> int:
+        if self.spp is not None:
+            return self.spp
+        if self.mode == "exact":
+            return scene.render.spp
+        from .gate import thresholds
+        return int(thresholds(scene.name, "statistical")["spp"])
+
+    def render(self, scene, folder: Path, *, spp: int, seed: int = 0) -> tuple[np.ndarray, float]:
+        """Runs the command for ``scene`` in ``folder``; returns the validated image and the seconds taken."""
+        import time
+
+        from scenes.export import write_json
+        folder.mkdir(parents=True, exist_ok=True)
+        out = folder / f"{self.label}.exr"
+        if out.exists():
+            out.unlink()  # a file left by an earlier run must not pass for this one's
+        scene_json = folder / "scene.json"
+        write_json(scene, scene_json)
+        q = lambda p: shlex.quote(str(p))  # noqa: E731
+        cmd = self.command.format(scene=q(Path(scene.path).resolve()), scene_json=q(scene_json), out=q(out), spp=spp,
+                                  seed=seed, pattern=self.effective_pattern, width=scene.camera.width,
+                                  height=scene.camera.height)
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, shell=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                errors="replace", start_new_session=True, stdin=subprocess.DEVNULL)
+        try:
+            _, err = proc.communicate(timeout=self.timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)  # the whole process group: the shell and what it started
+            proc.communicate()
+            raise TracerError(f"timed out after {self.timeout:g} s (--tracer-timeout): {cmd}") from None
+        seconds = time.perf_counter() - t0
+        if proc.returncode != 0:
+            tail = " | ".join(line for line in err.strip().splitlines()[-3:]) or "no stderr"
+            what = "not found" if proc.returncode == 127 else f"exited {proc.returncode}"
+            raise TracerError(f"command {what}: {tail[-400:]}")
+        return read_image(out, scene), seconds
+
+
+def read_image(path: Path, scene) -> np.ndarray:
+    """The tracer's output, checked: an EXR of the scene's resolution with finite RGB radiance."""
+    from scenes.images import ImageError, read_exr
+    if not path.is_file():
+        raise TracerError(f"wrote nothing to {path}")
+    with open(path, "rb") as f:
+        head = f.read(8)
+    if head.startswith(PNG_MAGIC):
+        raise TracerError(f"wrote a PNG to {path.name}, not an EXR: a PNG holds 8-bit sRGB-encoded values; "
+                          "write linear radiance to an OpenEXR file")
+    if not head.startswith(EXR_MAGIC):
+        raise TracerError(f"{path.name} is not an EXR file (it starts with {head[:4]!r})")
+    try:
+        img = read_exr(path)
+    except ImageError as exc:
+        msg = str(exc).replace(str(path), path.name)
+        if "no channel" in msg:
+            raise TracerError(f"{msg}: write R, G and B channels") from None
+        raise TracerError(msg) from None
+    h, w = scene.camera.height, scene.camera.width
+    if img.shape[:2] != (h, w):
+        raise TracerError(f"{path.name} is {img.shape[1]} x {img.shape[0]} pixels; the scene is {w} x {h}")
+    nan, inf = int(np.isnan(img).any(-1).sum()), int(np.isinf(img).any(-1).sum())
+    if nan or inf:
+        raise TracerError(f"{path.name} has {nan} NaN and {inf} infinite pixels")
+    if (img < 0).any():
+        raise TracerError(f"{path.name} has {int((img < 0).any(-1).sum())} pixels of negative radiance")
+    return img
+
+
+def diagnose(image: np.ndarray, reference: np.ndarray) -> str | None:
+    """A likely cause of a failed comparison that a pixel metric cannot name: an sRGB-encoded image."""
+    from scenes.images import srgb_decode, srgb_encode
+    ref = reference.astype(np.float64)
+    img = image.astype(np.float64)
+    raw = np.abs(img - ref).mean()
+    encoded = np.abs(img - srgb_encode(ref) / 255.0).mean()  # the image is the reference, encoded
+    decoded = np.abs(srgb_decode(np.clip(img, 0, 1)) - ref).mean()  # or encoded radiance
+    if raw > 0 and min(encoded, decoded) < 0.2 * raw:
+        return ("the image looks sRGB-encoded (gamma applied): it matches the reference far better after "
+                "decoding; write linear radiance")
+    return None

@@ -1,0 +1,222 @@
+"""Any tracer through the external route, tested as a user would: a separate program, the documented
+commands (``python -m reports --tracer-cmd``, ``pytest --tracer-cmd``), and every way its output can be bad.
+
+Three renderers must agree: the built-in tracer, the NumPy example (examples/numpy_whitted.py, written from
+SPEC.md alone) and Mitsuba.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import scenes
+from reference import cache, external, gate
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+NUMPY = f"{PY} {ROOT}/examples/numpy_whitted.py {{scene_json}} {{out}} --spp {{spp}} --pattern {{pattern}} --seed {{seed}}"
+BUILTIN = f"{PY} -m tracer render {{scene}} -o {{out}} --spp {{spp}} --pattern {{pattern}} --seed {{seed}} --force"
+BAD = f"{PY} {ROOT}/tests/tracers/bad_tracer.py {{mode}} {{scene_json}} {{out}}"
+
+
+def main_job(tmp_path, cmd, *args, scenes_=()):
+    out = tmp_path / "report"
+    r = subprocess.run([PY, "-m", "reports", *map(str, scenes_), "--out", str(out), "--path-spp", "0",
+                        "--tracer-cmd", cmd, *args], cwd=ROOT, capture_output=True, text=True, timeout=1800,
+                       env={**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")})
+    results = json.loads((out / "results.json").read_text()) if (out / "results.json").exists() else None
+    return r, results
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pattern", ["centers", "jittered"])
+def test_the_numpy_example_passes_every_canonical_scene(pattern, tmp_path):
+    r, results = main_job(tmp_path, NUMPY, "--pattern", pattern, "--label", "numpy",
+                          "--junit-xml", str(tmp_path / "junit.xml"))
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    mode = "exact" if pattern == "centers" else "statistical"
+    assert results["summary"] == {"scenes": 10, "passed": 10, "failed": 0}
+    assert results["tracer"]["label"] == "numpy" and results["tracer"]["modes"] == [mode]
+    for s in results["scenes"]:
+        v = s["verdicts"][mode]
+        assert v["passed"] and v["candidate"]["label"] == "numpy"
+        if mode == "exact":  # agreement everywhere but the ill-conditioned pixels
+            assert v["summary"]["mismatched_well_conditioned"] == 0
+    suite = ET.parse(tmp_path / "junit.xml").getroot()
+    assert suite.get("tests") == "10" and suite.get("failures") == "0"
+    assert "Traceback" not in r.stderr
+
+
+# fault, scene, mode, the region (or component of the image) that must fail
+NUMPY_FAULTS = [
+    ("eta_inverted", "glass_sphere", "exact", "refraction"),
+    ("no_shadows", "hard_shadow", "exact", "shadow"),
+    ("fresnel_constant", "glass_sphere", "exact", "refraction"),
+    ("reflect_off_axis", "mirror_sphere", "exact", "reflection"),
+    ("shadow_offset", "two_lights", "exact", "shadow"),
+    ("no_shadows", "hard_shadow", "statistical", "shadow"),
+    ("eta_inverted", "glass_sphere", "statistical", "refraction"),
+]
+
+
+@pytest.mark.parametrize("fault,scene_name,mode,region", NUMPY_FAULTS, ids=[f"{f[0]}-{f[2]}" for f in NUMPY_FAULTS])
+def test_planted_faults_in_the_numpy_example_fail_in_the_right_region(fault, scene_name, mode, region, tmp_path):
+    pattern = "centers" if mode == "exact" else "jittered"
+    r, results = main_job(tmp_path, NUMPY + f" --fault {fault}", "--pattern", pattern, "--label", "numpy",
+                          scenes_=[ROOT / f"scenes/canonical/{scene_name}.toml"])
+    assert r.returncode == 1, r.stdout[-2000:] + r.stderr[-2000:]
+    v = results["scenes"][0]["verdicts"][mode]
+    failed = {c["region"] for c in v["checks"] if not c["passed"]}
+    assert not v["passed"] and region in failed, f"{fault}: {sorted(failed)}"
+    assert f"{scene_name}" in r.stdout and "FAIL" in r.stdout
+
+
+def test_the_builtin_tracer_gets_the_same_verdicts_through_the_external_route(tmp_path):
+    """python -m tracer render as an external program: same verdicts and counts as in-process."""
+    import tracer
+    from reference import store
+    t = external.Tracer(BUILTIN, pattern="centers", label="builtin")
+    for path in scenes.canonical():
+        scene = scenes.load(path)
+        img, _ = t.render(scene, tmp_path / scene.name, spp=scene.render.spp)
+        ref = store.load(scene)
+        outside = gate.evaluate(scene, gate.Candidate(img, scene.render.spp, "centers"), ref, mode="exact")
+        r = tracer.render(scene)
+        inside = gate.evaluate(scene, gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs), ref, mode="exact")
+        assert np.array_equal(img, r.image)
+        assert outside.passed == inside.passed
+        assert outside.summary["mismatched_pixels"] == inside.summary["mismatched_pixels"]
+
+
+@pytest.mark.slow
+def test_pytest_tracer_cmd_gates_a_program_in_both_modes_and_fails_a_wrong_one():
+    def run(*args):
+        return subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_gate.py::test_gate",
+                               *args], cwd=ROOT, capture_output=True, text=True, timeout=1200)
+    r = run("-k", "glass_prism or hard_shadow", "--tracer-cmd", BUILTIN, "--tracer-pattern", "centers")
+    assert r.returncode == 0 and "2 passed, 2 skipped" in r.stdout, r.stdout[-3000:]
+    r = run("-k", "glass_prism", "--tracer-cmd", BUILTIN, "--tracer-pattern", "jittered", "--tracer-spp", "16")
+    assert r.returncode == 0 and "1 passed, 1 skipped" in r.stdout, r.stdout[-3000:]
+    wrong = BUILTIN.replace(f"{PY} -m tracer", f"{PY} {ROOT}/tests/tracers/scaled.py 1.05")
+    r = run("-k", "glass_prism", "--tracer-cmd", wrong, "--tracer-pattern", "jittered")
+    assert r.returncode == 1 and "glass_prism (statistical): FAILED" in r.stdout, r.stdout[-3000:]
+    r = run("-k", "glass_prism", "--tracer-cmd", wrong, "--tracer-pattern", "centers")
+    assert r.returncode == 1 and "glass_prism (exact): FAILED" in r.stdout, r.stdout[-3000:]
+
+
+@pytest.mark.slow
+def test_the_gate_runs_under_xdist_without_races(tmp_path):
+    """Many workers, one reference cache and one out/: entries are renamed into place whole."""
+    env = {**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")}
+    r = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "2", "tests/test_gate.py::test_gate",
+                        "--tracer-cmd", NUMPY, "--tracer-pattern", "centers", "--tracer-spp", "16"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=1800, env=env)
+    assert r.returncode == 0 and "10 passed, 10 skipped" in r.stdout, r.stdout[-3000:]
+    entries = list((tmp_path / "cache").glob("canonical/*/*"))
+    assert len(entries) == 10 and not list((tmp_path / "cache").glob("canonical/*/.tmp-*"))
+
+
+# mode of bad_tracer.py, what the one-line message must say
+BAD_OUTPUTS = [
+    ("exit", "exited 3: bad_tracer: cannot open the scene (planted)"),
+    ("nothing", "wrote nothing to"),
+    ("text", "is not an EXR file"),
+    ("png", "wrote a PNG"),
+    ("resolution", "is 128 x 96 pixels; the scene is 256 x 192"),
+    ("channels", "no channel 'RGB' (has Y): write R, G and B channels"),
+    ("nan", "has 1 NaN and 1 infinite pixels"),
+]
+
+
+@pytest.mark.parametrize("mode,message", BAD_OUTPUTS, ids=[b[0] for b in BAD_OUTPUTS])
+def test_each_bad_output_is_one_clear_line(mode, message, tmp_path):
+    scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
+    t = external.Tracer(BAD.replace("{mode}", mode), pattern="centers")
+    with pytest.raises(external.TracerError) as info:
+        t.render(scene, tmp_path, spp=4)
+    assert message in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_missing_command_and_a_timeout(tmp_path):
+    scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
+    with pytest.raises(external.TracerError, match="command not found"):
+        external.Tracer("no-such-tracer-xyz {scene} {out}").render(scene, tmp_path, spp=4)
+    t = external.Tracer(BAD.replace("{mode}", "sleep"), timeout=1.5)
+    with pytest.raises(external.TracerError, match=r"timed out after 1.5 s"):
+        t.render(scene, tmp_path, spp=4)
+
+
+def test_an_srgb_encoded_image_is_named_as_such(tmp_path):
+    scene = scenes.load(ROOT / "scenes/canonical/directional_sun.toml")
+    t = external.Tracer(BAD.replace("{mode}", "srgb"), pattern="centers")
+    img, _ = t.render(scene, tmp_path, spp=4)
+    ref = cache.exact_reference(scene, 4)
+    assert not gate.evaluate(scene, gate.Candidate(img, 4), ref, mode="exact").passed
+    assert "sRGB-encoded" in external.diagnose(img, ref.exact)
+    assert external.diagnose(ref.exact * 1.01, ref.exact) is None
+
+
+def test_bad_tracers_fail_their_scenes_and_the_report_is_still_written(tmp_path):
+    scene_files = [ROOT / "scenes/canonical/hard_shadow.toml", ROOT / "scenes/canonical/two_lights.toml"]
+    for mode, message in BAD_OUTPUTS[:3] + BAD_OUTPUTS[4:5]:
+        r, results = main_job(tmp_path, BAD.replace("{mode}", mode), "--pattern", "centers",
+                              "--junit-xml", str(tmp_path / "j.xml"), scenes_=scene_files)
+        assert r.returncode == 1, (mode, r.stderr[-2000:])
+        assert "Traceback" not in r.stderr and "Traceback" not in r.stdout
+        assert (tmp_path / "report" / "index.html").exists()
+        for s in results["scenes"]:
+            assert any(message.split(":")[0] in e for e in s["errors"]), (mode, s["errors"])
+            assert s["verdicts"]["exact"]["error"]
+        page = (tmp_path / "report" / "scenes" / "hard_shadow.html").read_text()
+        assert "tracer-error" in page
+        suite = ET.parse(tmp_path / "j.xml").getroot()
+        assert suite.get("errors") == "2"
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--tracer-cmd", "prog {scene} {out} {bogus}"], "unknown placeholder {bogus}"),
+    (["--tracer-cmd", "prog {scene}"], "must contain {out}"),
+    (["--tracer-cmd", "prog {scene} {out}", "--pattern", "centers", "--spp", "8"], "perfect square"),
+    (["--tracer-cmd", "prog {scene} {out}", "--label", "a b"], "--label"),
+    (["--pattern", "centers"], "--tracer-cmd"),
+    (["--tracer-cmd", "prog {scene} {out}", "--pattern", "halton"], "invalid choice"),
+])
+def test_usage_errors_exit_2_with_one_line(args, message, tmp_path):
+    r = subprocess.run([PY, "-m", "reports", "--out", str(tmp_path / "r"), *args], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_an_undeclared_pattern_is_assumed_and_said(tmp_path):
+    r, results = main_job(tmp_path, BUILTIN.replace("--pattern {pattern}", "--pattern centers"),
+                          scenes_=[ROOT / "scenes/canonical/hard_shadow.toml"])
+    assert r.returncode == 0, r.stdout[-2000:]
+    assert "not declared: assumed 'centers'" in results["tracer"]["note"]
+    assert "not declared" in (tmp_path / "report" / "index.html").read_text()
+    assert "not declared" in r.stdout
+
+
+def test_exact_references_at_other_spp_are_made_once_and_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("WHITTED_CACHE", str(tmp_path))
+    scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
+    with ThreadPoolExecutor(3) as pool:  # racing makers: one entry, every caller gets it whole
+        refs = list(pool.map(lambda _: cache.exact_reference(scene, 9), range(3)))
+    entries = list(tmp_path.glob("canonical/hard_shadow/*"))
+    assert len(entries) == 1 and entries[0].name.startswith(scene.digest[:16]) and "-c9-" in entries[0].name
+    for ref in refs:
+        assert ref.exact.shape == (192, 256, 3) and ref.meta["images"]["exact"]["spp"] == 9
+        assert np.array_equal(ref.exact, refs[0].exact)
+    (entries[0] / "exact.exr").write_bytes(b"garbage")  # a damaged entry is made again
+    assert np.array_equal(cache.exact_reference(scene, 9).exact, refs[0].exact)
+    import tracer
+    r = tracer.render(scene, spp=9)
+    v = gate.evaluate(scene, gate.Candidate(r.image, 9), refs[0], mode="exact")
+    assert v.passed and v.reference["spp"] == 9, v.message()
