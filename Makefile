@@ -8,7 +8,7 @@ SOURCES := pyproject.toml CMakeLists.txt $(wildcard tracer/src/*.cpp tracer/src/
 # Mitsuba's llvm variant needs LLVM >= 16; reference/variant.py also searches for it on its own.
 export DRJIT_LIBLLVM_PATH ?= $(firstword $(wildcard /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 /usr/lib/x86_64-linux-gnu/libLLVM-1[6-9].so /usr/lib/llvm-1[6-9]/lib/libLLVM.so))
 
-.PHONY: report test test-fast bench stability references clean
+.PHONY: report report-tracer test test-fast bench stability references clean
 
 $(STAMP): $(SOURCES)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -19,6 +19,12 @@ $(STAMP): $(SOURCES)
 ## Main job: render every canonical scene, check it against its reference, write out/report/index.html
 report: $(STAMP)
 	$(PY) -m reports
+
+## The main job for another tracer: make report-tracer TRACER_CMD="prog {scene_json} {out} --spp {spp}" PATTERN=centers
+TRACER_LABEL ?= external
+report-tracer: $(STAMP)
+	$(PY) -m reports --tracer-cmd '$(TRACER_CMD)' $(if $(PATTERN),--pattern $(PATTERN)) --label $(TRACER_LABEL) \
+		--out out/report-$(TRACER_LABEL) --junit-xml out/report-$(TRACER_LABEL)/junit.xml
 
 ## Unit tests and the gate over every canonical scene (what CI runs)
 test: $(STAMP)

@@ -204,23 +204,29 @@ def albedo_at(scene, shape_idx, p):
 def direct_light(scene, p, nf, albedo, weight, lights, ambient):
     """Ambient plus every light through its shadow ray, for diffuse hits p with normals nf facing the viewer."""
     L = albedo * ambient
+    # The light's geometry (cos, r^2) is that of the hit point itself; only the shadow ray starts off the
+    # surface (measuring cos and r from the moved point biases every lit pixel, by 2e-5 on two_lights).
     origin = p + nf * (EPS * np.maximum(1.0, np.abs(p).max(1)))[:, None]
+    if "shadow_offset" in FAULT:
+        origin = origin + nf * 0.05  # starts far off the surface
     for light in lights:
         if light["type"] == "point":
-            to = np.array(light["position"]) - origin
+            to = np.array(light["position"]) - p
             dist = np.linalg.norm(to, axis=1)
             l = to / dist[:, None]
             power = np.array(light["intensity"])[None] / (dist * dist)[:, None]
+            shadow_to = np.array(light["position"]) - origin
+            shadow_dist = np.linalg.norm(shadow_to, axis=1)
+            shadow_d = shadow_to / shadow_dist[:, None]
         else:
             l = np.broadcast_to(-np.array(light["direction"]), p.shape).copy()
-            dist = np.full(len(p), np.inf)
             power = np.broadcast_to(np.array(light["irradiance"]), p.shape)
+            shadow_d, shadow_dist = l, np.full(len(p), np.inf)
         cos = dot(nf, l)
         facing = cos > 0
         lit = facing.copy()
         if "no_shadows" not in FAULT:
-            start = origin if "shadow_offset" not in FAULT else origin + nf * 0.05  # starts far off the surface
-            lit[facing] = ~scene.occluded(start[facing], l[facing], dist[facing])
+            lit[facing] = ~scene.occluded(origin[facing], shadow_d[facing], shadow_dist[facing])
         L = L + np.where(lit[:, None], albedo / np.pi * power * cos[:, None], 0)
     return L * weight
 

@@ -14,7 +14,9 @@ from scenes.fields import MAX_SPP
 from . import _core
 
 MATERIAL_KINDS = {"diffuse": 0, "checker": 1, "mirror": 2, "glass": 3}
-FAULTS = {"no_shadows": _core.FAULT_NO_SHADOWS, "constant_fresnel": _core.FAULT_CONSTANT_FRESNEL}
+FAULTS = {"no_shadows": _core.FAULT_NO_SHADOWS, "constant_fresnel": _core.FAULT_CONSTANT_FRESNEL,
+          "correlated_jitter": _core.FAULT_CORRELATED_JITTER, "half_stratum": _core.FAULT_HALF_STRATUM,
+          "shared_sequence": _core.FAULT_SHARED_SEQUENCE}
 
 
 @dataclass
@@ -95,7 +97,8 @@ def prepare(scene: Scene) -> "_core.Scene":
 
 
 def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, threads: int | None = None,
-           seed: int = 0, progress=None, core: "_core.Scene | None" = None, faults: int = 0) -> Render:
+           seed: int = 0, progress=None, core: "_core.Scene | None" = None, faults: int = 0,
+           _points: np.ndarray | None = None) -> Render:
     """Renders ``scene``; ``spp`` and ``pattern`` default to the scene's render settings.
 
     ``progress`` is called as progress(pixels_done, pixels_total) from the calling thread while the core
@@ -130,7 +133,7 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
             result["stats"] = core.render(st.max_depth, st.spp, st.pattern == "jittered", bg_amb, seed, threads,
                                           image, variance, aovs["shape_id"], aovs["material"],
                                           aovs["reflection"], aovs["refraction"], aovs["occluded"], control,
-                                          faults)
+                                          faults, _points)
         except BaseException as exc:  # surfaced in the calling thread
             result["error"] = exc
 
@@ -157,3 +160,17 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
     if progress is not None:
         progress(w * h, w * h)
     return Render(image=image, variance=variance, aovs=aovs, stats=stats, spp=st.spp, pattern=st.pattern, seed=seed)
+
+
+def sample_points(scene: Scene, *, spp: int, pattern: str = "jittered", seed: int = 0, threads: int | None = None,
+                  faults: int = 0) -> np.ndarray:
+    """The raster points the core traces for every camera sample: an H x W x spp x 2 array of (x, y).
+
+    Recorded by the renderer itself while it renders (a debug output of the same code path), so tests of
+    the sampler test the sampler that renders, not a Python copy of it.
+    """
+    scene = scene.with_overrides(spp=spp, pattern=pattern)
+    h, w = scene.camera.height, scene.camera.width
+    points = np.full((h, w, spp, 2), np.nan)
+    render(scene, threads=threads, seed=seed, faults=faults, _points=points)
+    return points

@@ -2,6 +2,7 @@
 // SceneData, and releases the GIL while the core renders.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
 
 #include <chrono>
@@ -21,6 +22,7 @@ using InI = nb::ndarray<const int32_t, nb::shape<-1>, nb::c_contig, nb::device::
 using OutRgb = nb::ndarray<float, nb::shape<-1, -1, 3>, nb::c_contig, nb::device::cpu>;
 using OutF = nb::ndarray<float, nb::shape<-1, -1>, nb::c_contig, nb::device::cpu>;
 using OutI = nb::ndarray<int32_t, nb::shape<-1, -1>, nb::c_contig, nb::device::cpu>;
+using OutPts = nb::ndarray<double, nb::shape<-1, -1, -1, 2>, nb::c_contig, nb::device::cpu>;
 
 wt::Vec3 v3(const double* p) { return {p[0], p[1], p[2]}; }
 
@@ -89,7 +91,8 @@ struct CoreScene {
 
     nb::dict render(int max_depth, int spp, bool jittered, In2<double, 3> bg_amb, uint64_t seed, int threads,
                     OutRgb image, OutRgb variance, OutI shape_id, OutI material, OutF reflection,
-                    OutF refraction, OutF occluded, wt::Control& control, uint32_t faults) {
+                    OutF refraction, OutF occluded, wt::Control& control, uint32_t faults,
+                    std::optional<OutPts> points) {
         const int w = data.camera.width, h = data.camera.height;
         auto fits = [&](size_t a, size_t b) { return a == static_cast<size_t>(h) && b == static_cast<size_t>(w); };
         require(fits(image.shape(0), image.shape(1)) && fits(variance.shape(0), variance.shape(1)) &&
@@ -101,8 +104,11 @@ struct CoreScene {
         require(spp >= 1 && max_depth >= 0 && threads >= 1, "bad render settings");
         data.settings = wt::Settings{max_depth, spp, jittered, v3(bg_amb.data()), v3(bg_amb.data() + 3), seed,
                                      threads, faults};
+        if (points)
+            require(fits(points->shape(0), points->shape(1)) && points->shape(2) == static_cast<size_t>(spp),
+                    "points must be height x width x spp x 2");
         wt::Outputs out{image.data(), variance.data(), shape_id.data(), material.data(), reflection.data(),
-                        refraction.data(), occluded.data()};
+                        refraction.data(), occluded.data(), points ? points->data() : nullptr};
         wt::RayCounts counts;
         bool finished;
         double seconds;
@@ -134,6 +140,9 @@ NB_MODULE(_core, m) {
         .def("cancel", [](wt::Control& c) { c.cancel.store(true); });
     m.attr("FAULT_NO_SHADOWS") = static_cast<uint32_t>(wt::kNoShadows);
     m.attr("FAULT_CONSTANT_FRESNEL") = static_cast<uint32_t>(wt::kConstantFresnel);
+    m.attr("FAULT_CORRELATED_JITTER") = static_cast<uint32_t>(wt::kCorrelatedJitter);
+    m.attr("FAULT_HALF_STRATUM") = static_cast<uint32_t>(wt::kHalfStratum);
+    m.attr("FAULT_SHARED_SEQUENCE") = static_cast<uint32_t>(wt::kSharedSequence);
     nb::class_<CoreScene>(m, "Scene", "A flattened scene with its BVH built.")
         .def(nb::init<In2<double, 14>, In2<double, 10>, In2<double, 7>, In2<double, 4>, InI, In2<double, 14>,
                       InI, In2<double, 9>, InI, InI, int, int>(),
@@ -144,5 +153,5 @@ NB_MODULE(_core, m) {
         .def_prop_ro("primitives", [](const CoreScene& s) { return s.data.bvh.prims.size(); })
         .def("render", &CoreScene::render, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
              "threads"_a, "image"_a, "variance"_a, "shape_id"_a, "material"_a, "reflection"_a,
-             "refraction"_a, "occluded"_a, "control"_a, "faults"_a = 0);
+             "refraction"_a, "occluded"_a, "control"_a, "faults"_a = 0, "points"_a = nb::none());
 }

@@ -68,6 +68,13 @@ inline void uniforms(const uint64_t* z, double* u, double* v) {
 #endif
 }
 
+inline void plant_sampler_faults(uint32_t faults, double* u, double* v) {
+    for (int l = 0; l < kLanes; ++l) {
+        if (faults & kCorrelatedJitter) v[l] = u[l];
+        if (faults & kHalfStratum) u[l] *= 0.5;
+    }
+}
+
 // A packet of rays with the weight each carries: the product of the specular weights from the camera.
 struct alignas(64) Rays {
     Packet p;
@@ -332,7 +339,7 @@ struct TileTracer {
         keys.resize(npix);
         for (int j = 0; j < npix; ++j) {
             const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * c.width + (x0 + j % tw);
-            keys[j] = mix64(st.seed ^ mix64(pix));
+            keys[j] = mix64(st.seed ^ mix64((st.faults & kSharedSequence) ? 0 : pix));
         }
         // Samples in pixel-major order, kLanes at a time: a packet is the samples of one pixel (or of a few
         // neighbouring ones at low spp), which are as coherent as rays get. Each pixel's generator runs
@@ -365,11 +372,19 @@ struct TileTracer {
                         const uint64_t z0 = keys[j] + (2 * static_cast<uint64_t>(i0) + 1) * kGamma;
                         for (int l = 0; l < kLanes; ++l) z[l] = z0 + static_cast<uint64_t>(2 * l) * kGamma;
                         uniforms(z, u, v);
+                        if (st.faults) plant_sampler_faults(st.faults, u, v);
                         fx = fx + V::load(u);
                         fy = fy + V::load(v);
                     }
                     (V(x) + fx / strata_side).store(px);
                     (V(y) + fy / strata_side).store(py);
+                    if (out.points) {  // the very points traced below
+                        const size_t base = (static_cast<size_t>(y) * c.width + static_cast<size_t>(x)) * spp + i0;
+                        for (int l = 0; l < kLanes; ++l) {
+                            out.points[2 * (base + l)] = px[l];
+                            out.points[2 * (base + l) + 1] = py[l];
+                        }
+                    }
                     trace_camera(px, py, kLanes);
                     const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
                     sum = sum + L;
@@ -427,11 +442,20 @@ struct TileTracer {
             }
             if (st.jittered) {
                 uniforms(z, u, v);
+                if (st.faults) plant_sampler_faults(st.faults, u, v);
                 (V::load(fx) + V::load(u)).store(fx);
                 (V::load(fy) + V::load(v)).store(fy);
             }
             (V::load(px) + V::load(fx) / strata_side).store(px);
             (V::load(py) + V::load(fy) / strata_side).store(py);
+            if (out.points) {  // the very points traced below
+                for (int l = 0; l < n; ++l) {
+                    const int jj = lane_pixel[l];
+                    const size_t pix = static_cast<size_t>(y0 + jj / tw) * c.width + (x0 + jj % tw);
+                    out.points[2 * (pix * spp + lane_sample[l])] = px[l];
+                    out.points[2 * (pix * spp + lane_sample[l]) + 1] = py[l];
+                }
+            }
             trace_camera(px, py, n);
             for (int l = 0; l < n; ++l) {  // into the pixels' sums
                 const double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};

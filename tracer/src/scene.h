@@ -30,7 +30,13 @@ struct Camera {
 };
 
 // Planted bugs for the gate's own tests (mutation testing): a gate that passes these is broken.
-enum Fault : uint32_t { kNoFault = 0, kNoShadows = 1, kConstantFresnel = 2 };
+// Planted bugs for the gate's and the sampler's own tests (tracer.FAULTS); never set by a normal render.
+enum Fault : uint32_t {
+    kNoFault = 0, kNoShadows = 1, kConstantFresnel = 2,
+    kCorrelatedJitter = 4,  // v = u: the sample's two axes fully correlated
+    kHalfStratum = 8,       // u confined to the first half of its stratum
+    kSharedSequence = 16,   // every pixel draws the same sequence
+};
 
 struct Settings {
     int max_depth;
@@ -74,6 +80,7 @@ struct Outputs {
     float* reflection;     // fraction of samples to which a reflected ray contributed
     float* refraction;     // fraction of samples to which a refracted ray contributed
     float* occluded;       // mean number of lights occluded at the first (diffuse) hit
+    double* points = nullptr;  // debug (tracer.sample_points): each sample's raster point (x, y), pixel-major
 };
 
 // Renders the whole image; returns false when cancelled. Deterministic for any thread count.
