@@ -1,0 +1,47 @@
+"""``pip install whitted-suite`` into another project's environment gates its tracer without this repository:
+the wheel carries the scenes, the stored references and the checks. Built and installed into a fresh venv,
+then run from an empty folder, as a user of the package would."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_a_wheel_in_a_fresh_venv_gates_a_tracer_from_an_empty_folder(tmp_path):
+    wheels = tmp_path / "wheels"
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(ROOT)],
+                       capture_output=True, text=True, timeout=1200)
+    assert r.returncode == 0, r.stderr[-3000:]
+    wheel = next(wheels.glob("whitted_suite-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    for needed in ("scenes/canonical/whitted_1980.toml", "scenes/canonical/knot.ply", "scenes/export.schema.json",
+                   "reference/gate.toml", "reference/images/canonical/whitted_1980/exact.exr",
+                   "reference/images/canonical/whitted_1980/conditioning.exr",
+                   "reference/images/canonical/whitted_1980/converged.exr", "reports/templates/index.html.j2"):
+        assert needed in names, needed
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    py = venv / "bin" / "python"
+    r = subprocess.run([str(py), "-m", "pip", "install", "-q", f"{wheel}[reference,report]"], capture_output=True,
+                       text=True, timeout=1800)
+    assert r.returncode == 0, r.stderr[-3000:]
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    (work / "numpy_whitted.py").write_text((ROOT / "examples" / "numpy_whitted.py").read_text())
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "WHITTED_CACHE")}
+    r = subprocess.run([str(py), "-m", "reports", "--path-spp", "0", "--label", "numpy", "--pattern", "centers",
+                        "--tracer-cmd", f"{py} numpy_whitted.py {{scene_json}} {{out}} --spp {{spp}}",
+                        "--junit-xml", "junit.xml"], cwd=work, capture_output=True, text=True, timeout=1800, env=env)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    results = json.loads((work / "out" / "report" / "results.json").read_text())
+    assert results["summary"]["passed"] == 10 and (work / "junit.xml").exists()
+    assert not (ROOT / "out" / "report" / "numpy_whitted.py").exists()
