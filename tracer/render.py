@@ -1,7 +1,6 @@
 """``tracer.render``: flattens a validated ``Scene`` into arrays, runs the C++ core, returns a ``Render``."""
 from __future__ import annotations
 
-import math
 import os
 import threading
 from dataclasses import dataclass, field
@@ -9,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scenes import Scene
+from scenes.export import camera_basis
 from scenes.fields import MAX_SPP
 
 from . import _core
@@ -33,16 +33,9 @@ class Render:
 
 
 def _camera_array(scene: Scene) -> np.ndarray:
-    c = scene.camera
-    eye = np.asarray(c.eye, dtype=np.float64)
-    f = np.subtract(c.look_at, eye)
-    f /= np.linalg.norm(f)
-    r = np.cross(f, c.up)
-    r /= np.linalg.norm(r)
-    u = np.cross(r, f)
-    ty = math.tan(math.radians(c.fov_y) / 2)
-    tx = ty * c.width / c.height
-    return np.concatenate([eye, f, r, u, [tx, ty]])[None, :]
+    b = camera_basis(scene)  # the basis SPEC.md states, as the JSON export gives it to other tracers
+    return np.concatenate([np.asarray(scene.camera.eye, dtype=np.float64), b["forward"], b["right"], b["up"],
+                           [b["tan_x"], b["tan_y"]]])[None, :]
 
 
 def flatten(scene: Scene) -> dict:
