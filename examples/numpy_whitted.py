@@ -29,6 +29,7 @@ import numpy as np
 
 EPS = 1e-4  # how far a secondary ray starts off the surface, relative to max(1, |p|): a typical choice
 LEAF = 16  # triangles per BVH leaf
+MIN_WEIGHT = 1e-4  # reflected and refracted rays of less weight are not traced (SPEC.md)
 # Bugs a student might write, planted on request (--fault) so that the suite's tests can show the gate
 # catching them and naming the right region; never set by default.
 FAULTS = ("eta_inverted", "no_shadows", "fresnel_constant", "reflect_off_axis", "shadow_offset")
@@ -312,11 +313,16 @@ def render(data, spp, pattern, seed):
         refr = glass & ~tir
         refr_d = normalize(eta[:, None] * d + (eta * cos_i - cos_t)[:, None] * nf)
         refr_w = w * ((1 - F) * eta * eta)[:, None]
+        # Whitted's adaptive tree depth (SPEC.md): a branch lighter than MIN_WEIGHT is not traced. (The
+        # per-sample budget of 65,536 specular rays is never reached by the canonical scenes; this tracer
+        # does not count it.)
+        refl = refl_w.max(1) >= MIN_WEIGHT
+        refr = refr & (refr_w.max(1) >= MIN_WEIGHT)
         spec_eps = eps[spec]
-        wave = (np.concatenate([p + nf * spec_eps, (p - nf * spec_eps)[refr]]),
-                np.concatenate([refl_d, refr_d[refr]]),
-                np.concatenate([refl_w, refr_w[refr]]),
-                np.concatenate([sample, sample[refr]]))
+        wave = (np.concatenate([(p + nf * spec_eps)[refl], (p - nf * spec_eps)[refr]]),
+                np.concatenate([refl_d[refl], refr_d[refr]]),
+                np.concatenate([refl_w[refl], refr_w[refr]]),
+                np.concatenate([sample[refl], sample[refr]]))
     return radiance.reshape(H, W, spp, 3).mean(axis=2).astype(np.float32)
 
 

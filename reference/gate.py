@@ -165,6 +165,10 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         raise ValueError(f"{scene.name}: the reference has no {mode} image loaded")
     img = candidate.image
     _, _, _ = M.check_inputs(ref_img, img, names=(f"{scene.name} reference", f"{scene.name} {candidate.label} image"))
+    if candidate.variance is not None and not np.isfinite(candidate.variance).all():
+        # an infinite variance would make every pixel pass the t-test
+        raise M.MetricInputError(f"{scene.name} {candidate.label} variance has "
+                                 f"{int((~np.isfinite(candidate.variance)).any(-1).sum())} non-finite pixels")
     masks = R.regions(reference.aovs, len(scene.lights))
     flip_map = M.flip_map(ref_img, img)  # both maps once per image, then averaged per region
     ssim_map = M.ssim_map(ref_img, img)

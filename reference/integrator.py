@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from .variant import mitsuba
 
-VERSION = 1  # bump when the integrator's output changes: stored references record it
+VERSION = 2  # bump when the integrator's output changes: stored references record it
 
 # Mitsuba's ray-start rule (mitsuba/core/math.h and render/interaction.h, 3.9.1): a secondary ray starts
 # (1 + max_i |p_i|) * RAY_EPSILON along the geometric normal, on the side it leaves by, and a shadow ray
@@ -29,6 +29,11 @@ VERSION = 1  # bump when the integrator's output changes: stored references reco
 # renders (reference/conditioning.py) use it to find the pixels whose value depends on that choice.
 RAY_EPSILON = 2.0 ** -24 * 1500
 SHADOW_EPSILON = 10 * RAY_EPSILON
+# The ray tree's bounds, the tracer's own (tracer/src/geometry.h, SPEC.md): a reflected or refracted ray
+# whose weight (largest channel) is below MIN_WEIGHT is not traced, and a camera sample spawns at most
+# MAX_SPECULAR_RAYS of them, counted in pre-order, reflection first.
+MIN_WEIGHT = 1e-4
+MAX_SPECULAR_RAYS = 65536
 
 _classes: dict[str, type] = {}
 
@@ -121,7 +126,7 @@ def _define(mi, dr):
             ctx_refl.component, ctx_refr.component = 0, 1
             zero = mi.Spectrum(0.0)
             state = (mi.Point3f(ray.o), mi.Vector3f(ray.d), mi.Spectrum(1.0), mi.UInt32(0), mi.Bool(active),
-                     mi.Spectrum(0.0), mi.UInt32(0),
+                     mi.Spectrum(0.0), mi.UInt32(0), mi.UInt32(0),
                      [mi.Point3f(0.0) for _ in range(D)], [mi.Vector3f(0.0) for _ in range(D)],
                      [mi.Spectrum(0.0) for _ in range(D)], [mi.UInt32(0) for _ in range(D)],
                      mi.Bool(False), mi.Bool(False), mi.Bool(False), mi.Float(0.0),
@@ -130,7 +135,7 @@ def _define(mi, dr):
             def cond(o, d, thr, depth, alive, L, sp, *rest):
                 return alive | (sp > 0)
 
-            def body(o, d, thr, depth, alive, L, sp, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0):
+            def body(o, d, thr, depth, alive, L, sp, spent, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0):
                 pop = ~alive & (sp > 0)
                 for k in range(D):
                     sel = pop & (sp == k + 1)
@@ -165,7 +170,12 @@ def _define(mi, dr):
                 w_r = dr.select(is_glass & (bs_r.pdf > 0), w_r, zero)
                 w_t = dr.select(is_glass & (bs_t.pdf > 0), w_t, zero)
 
-                push = is_glass & (dr.max(w_t) > 0)
+                # The tree's bounds (MIN_WEIGHT, MAX_SPECULAR_RAYS), in the tracer's order: reflection first.
+                w_next = dr.select(mirror, w_m, w_r)
+                cont = spec & (dr.max(thr * w_next) >= MIN_WEIGHT) & (spent < MAX_SPECULAR_RAYS)
+                spent = dr.select(cont, spent + 1, spent)
+                push = is_glass & (dr.max(thr * w_t) >= MIN_WEIGHT) & (spent < MAX_SPECULAR_RAYS)
+                spent = dr.select(push, spent + 1, spent)
                 if D > 0:
                     rt = self._spawn(si, si.to_world(bs_t.wo))
                     for k in range(D):
@@ -177,8 +187,6 @@ def _define(mi, dr):
                     sp = dr.select(push, sp + 1, sp)
                 refr = refr | push
 
-                w_next = dr.select(mirror, w_m, w_r)
-                cont = spec & (dr.max(w_next) > 0)
                 refl = refl | cont
                 wo_next = dr.select(mirror, bs_m.wo, bs_r.wo)
                 rn = self._spawn(si, si.to_world(wo_next))
@@ -187,17 +195,17 @@ def _define(mi, dr):
                 thr = dr.select(cont, thr * w_next, thr)
                 depth = dr.select(cont, depth + 1, depth)
                 alive = cont
-                return (o, d, thr, depth, alive, L, sp, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0)
+                return (o, d, thr, depth, alive, L, sp, spent, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0)
 
             out = dr.while_loop(state, cond, body, label="whitted")
-            L, refl, refr, diffuse0, shape0, occ0 = out[5], out[11], out[12], out[13], out[14], out[15]
+            L, refl, refr, diffuse0, shape0, occ0 = out[5], out[12], out[13], out[14], out[15], out[16]
             aovs = [mi.Float(dr.select(refl, 1.0, 0.0)), mi.Float(dr.select(refr, 1.0, 0.0)),
                     mi.Float(dr.select(diffuse0, 1.0, 0.0)), shape0, shape0 * shape0]
             aovs += [mi.Float(dr.select(b, 1.0, 0.0)) for b in occ0]
             return L, aovs
 
         # ---- scalar: the lecture's recursion -------------------------------------------------------
-        def _trace(self, scene, ray, depth, info):
+        def _trace(self, scene, ray, depth, info, thr):
             si = scene.ray_intersect(ray)
             if not si.is_valid():
                 return mi.Spectrum(self.background)
@@ -213,22 +221,26 @@ def _define(mi, dr):
                 return L
             if depth >= self.max_depth:
                 return mi.Spectrum(0.0)
-            L = mi.Spectrum(0.0)
-            components = (0, 1) if glass else (None,)
-            for comp in components:
+            # Both children are sampled and counted first (pre-order, reflection first), then traced.
+            children = []
+            for comp in ((0, 1) if glass else (None,)):
                 ctx = mi.BSDFContext()
                 if comp is not None:
                     ctx.component = comp
                 bs, w = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), True)
-                if bs.pdf <= 0 or dr.max(w) <= 0:
+                if bs.pdf <= 0 or dr.max(thr * w) < MIN_WEIGHT or info["spent"] >= MAX_SPECULAR_RAYS:
                     continue
+                info["spent"] += 1
                 info["refr" if comp == 1 else "refl"] = 1.0
-                L += w * self._trace(scene, self._spawn(si, si.to_world(bs.wo)), depth + 1, info)
+                children.append((w, self._spawn(si, si.to_world(bs.wo))))
+            L = mi.Spectrum(0.0)
+            for w, r in children:
+                L += w * self._trace(scene, r, depth + 1, info, thr * w)
             return L
 
         def _sample_scalar(self, scene, ray):
-            info = {"refl": 0.0, "refr": 0.0, "diffuse": 0.0, "shape": 0.0, "occ": [0.0] * self.n_lights}
-            L = self._trace(scene, mi.Ray3f(ray), 0, info)
+            info = {"refl": 0.0, "refr": 0.0, "diffuse": 0.0, "shape": 0.0, "occ": [0.0] * self.n_lights, "spent": 0}
+            L = self._trace(scene, mi.Ray3f(ray), 0, info, mi.Spectrum(1.0))
             aovs = [info["refl"], info["refr"], info["diffuse"], info["shape"], info["shape"] ** 2] + info["occ"]
             return L, [mi.Float(a) for a in aovs]
 

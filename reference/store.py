@@ -12,8 +12,10 @@
 - ``meta.json``: scene digest, integrator/translator versions, Mitsuba and Dr.Jit versions, variant,
   spp, pattern, seeds, render time, and the sha256 of each image file. Written last.
 
-Every file is written to a temporary name and moved into place, so an interrupted update leaves the old
-reference whole.
+An update is atomic as a set: each image is stored under a name made from its content
+(``exact-<sha256 prefix>.exr``), ``meta.json`` names the files of one set and is replaced in one rename,
+and files no ``meta.json`` names are deleted only after that. Killed at any moment, an update leaves
+either the old set or the new one, whole (tests/test_reliability.py kills it at random moments).
 """
 from __future__ import annotations
 
@@ -38,7 +40,7 @@ from .render import render_whitted
 
 STORE = Path(__file__).resolve().parent / "images"
 TRANSLATOR_VERSION = 1  # bump when translate.py changes what Mitsuba renders
-STORE_FORMAT = 2  # bump when the files' layout or channels change
+STORE_FORMAT = 3  # bump when the files' layout or channels change
 CONVERGED_PASSES = 64
 CONVERGED_SPP_PER_PASS = 16
 IID_PASSES = 64
@@ -55,8 +57,18 @@ def scene_key(path: Path) -> str:
         return f"other/{path.stem}"
 
 
+def store_root() -> Path:
+    """reference/images, or WHITTED_REFERENCE_STORE (tests that damage or kill references use a copy)."""
+    return Path(os.environ.get("WHITTED_REFERENCE_STORE") or STORE)
+
+
 def folder(scene: Scene) -> Path:
-    return STORE / scene_key(scene.path)
+    return store_root() / scene_key(scene.path)
+
+
+def image_path(scene: Scene, meta: dict, kind: str) -> Path:
+    """The file that ``meta.json`` names for one kind of image."""
+    return folder(scene) / meta["images"][kind].get("file", f"{kind}.exr")
 
 
 @dataclass
@@ -71,11 +83,16 @@ def _sha(path: Path) -> str:
 
 
 def read_meta(scene: Scene) -> dict | None:
+    """meta.json as a dict with an ``images`` table, or None when it is missing or damaged."""
     p = folder(scene) / "meta.json"
     try:
-        return json.loads(p.read_text())
+        meta = json.loads(p.read_text())
     except (OSError, ValueError):
         return None
+    if not isinstance(meta, dict) or not isinstance(meta.get("images", {}), dict) or not all(
+            isinstance(v, dict) for v in meta.get("images", {}).values()):
+        return None
+    return meta
 
 
 def _files(kinds) -> tuple[str, ...]:
@@ -92,13 +109,16 @@ def status(scene: Scene, kinds=KINDS) -> Status:
     key = scene_key(scene.path)
     meta = read_meta(scene)
     if meta is None:
-        return Status(key, "missing", "no meta.json")
+        why = "meta.json is damaged" if (folder(scene) / "meta.json").exists() else "no meta.json"
+        return Status(key, "missing", why)
     for kind in _files(kinds):
-        f = folder(scene) / f"{kind}.exr"
-        if kind not in meta.get("images", {}) or not f.exists():
+        if kind not in meta.get("images", {}):
             return Status(key, "missing", f"no {kind} reference")
-        if _sha(f) != meta["images"][kind]["sha256"]:
-            return Status(key, "stale", f"{kind}.exr does not match its record (interrupted or edited)")
+        f = image_path(scene, meta, kind)
+        if not f.is_file():
+            return Status(key, "missing", f"{f.name} is missing")
+        if _sha(f) != meta["images"][kind].get("sha256"):
+            return Status(key, "stale", f"{f.name} does not match its record (interrupted or edited)")
     if meta.get("store_format") != STORE_FORMAT:
         return Status(key, "stale", f"stored in format {meta.get('store_format', 1)}, now {STORE_FORMAT}")
     if meta.get("scene_digest") != scene.digest:
@@ -136,14 +156,16 @@ def load(scene: Scene, kinds=KINDS) -> Reference:
     ref = Reference(key=st.key, meta=meta)
     d = folder(scene)
     if "exact" in kinds:
-        ref.exact = read_exr(d / "exact.exr")
-        ref.aovs = {n: read_exr(d / "exact.exr", n) for n in meta["images"]["exact"]["aovs"]}
+        exact, cond = image_path(scene, meta, "exact"), image_path(scene, meta, "conditioning")
+        ref.exact = read_exr(exact)
+        ref.aovs = {n: read_exr(exact, n) for n in meta["images"]["exact"]["aovs"]}
         ref.conditioning = conditioning.Conditioning.from_channels(
-            {n: read_exr(d / "conditioning.exr", n) for n in conditioning.CHANNELS})
+            {n: read_exr(cond, n) for n in conditioning.CHANNELS})
     if "converged" in kinds:
-        ref.converged = read_exr(d / "converged.exr")
-        ref.sample_variance = np.stack([read_exr(d / "converged.exr", f"var_{c}") for c in "RGB"], axis=-1)
-        ref.converged_variance = np.stack([read_exr(d / "converged.exr", f"mvar_{c}") for c in "RGB"], axis=-1)
+        conv = image_path(scene, meta, "converged")
+        ref.converged = read_exr(conv)
+        ref.sample_variance = np.stack([read_exr(conv, f"var_{c}") for c in "RGB"], axis=-1)
+        ref.converged_variance = np.stack([read_exr(conv, f"mvar_{c}") for c in "RGB"], axis=-1)
         ref.converged_spp = meta["images"]["converged"]["spp"]
     return ref
 
@@ -200,7 +222,7 @@ def measure_conditioning(scene: Scene, exact: np.ndarray, spp: int):
 
 
 def _write_json(path: Path, data: dict) -> None:
-    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent, prefix=".meta-")
     with os.fdopen(fd, "w") as f:
         json.dump(data, f, indent=2, sort_keys=True)
         f.write("\n")
@@ -208,30 +230,58 @@ def _write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def update(scene: Scene, kinds=KINDS, progress=None) -> dict:
-    """Renders and stores the reference (every file atomically, meta.json last)."""
-    d = folder(scene)
-    d.mkdir(parents=True, exist_ok=True)
-    old = read_meta(scene) or {}
-    images = dict(old.get("images", {})) if old.get("scene_digest") == scene.digest else {}
-    t0 = time.perf_counter()
+def _store_image(d: Path, kind: str, image: np.ndarray, extra: dict) -> dict:
+    """Writes one image under a name made from its content; returns its record (file, sha256)."""
+    fd, tmp = tempfile.mkstemp(suffix=".exr", dir=d, prefix=f".{kind}-")
+    os.close(fd)
+    try:
+        write_exr(tmp, image, extra=extra)
+        sha = _sha(Path(tmp))
+        name = f"{kind}-{sha[:16]}.exr"
+        os.replace(tmp, d / name)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return {"file": name, "sha256": sha}
+
+
+def _render_set(scene: Scene, kinds, images: dict, d: Path, progress) -> None:
+    """Renders and stores the new images of ``kinds``, recording each in ``images``."""
     if "exact" in kinds:
         r = render_whitted(scene)
-        write_exr(d / "exact.exr", r.image, extra=r.aovs)
         images["exact"] = {"spp": r.spp, "pattern": r.pattern, "seed": r.seed, "seconds": r.seconds,
-                           "aovs": list(r.aovs), "sha256": _sha(d / "exact.exr")}
+                           "aovs": list(r.aovs), **_store_image(d, "exact", r.image, r.aovs)}
         t1 = time.perf_counter()
         cond, info = measure_conditioning(scene, r.image, r.spp)
-        write_exr(d / "conditioning.exr", np.repeat(cond.ill[..., None].astype(np.float32), 3, -1),
-                  extra=cond.channels())
         images["conditioning"] = {**info, "seconds": time.perf_counter() - t1,
-                                  "sha256": _sha(d / "conditioning.exr")}
+                                  **_store_image(d, "conditioning",
+                                                 np.repeat(cond.ill[..., None].astype(np.float32), 3, -1),
+                                                 cond.channels())}
     if "converged" in kinds:
         mean, mean_var, var, info = render_converged(scene, progress=progress)
         extra = {f"var_{c}": var[..., i] for i, c in enumerate("RGB")}
         extra.update({f"mvar_{c}": mean_var[..., i] for i, c in enumerate("RGB")})
-        write_exr(d / "converged.exr", mean, extra=extra)
-        images["converged"] = {**info, "sha256": _sha(d / "converged.exr")}
+        images["converged"] = {**info, **_store_image(d, "converged", mean, extra)}
+
+
+def update(scene: Scene, kinds=KINDS, progress=None) -> dict:
+    """Renders and stores the reference: new images under new names, then meta.json in one rename (the
+    switch to the new set), then the files of the old set."""
+    d = folder(scene)
+    d.mkdir(parents=True, exist_ok=True)
+    old = read_meta(scene) or {}
+    images = dict(old.get("images", {})) if (old.get("scene_digest") == scene.digest
+                                              and old.get("store_format") == STORE_FORMAT) else {}
+    t0 = time.perf_counter()
+    keep_old = {v["file"] for v in images.values() if "file" in v}
+    try:
+        _render_set(scene, kinds, images, d, progress)
+    except BaseException:  # Ctrl-C or a failure: the old set stays, the new files go
+        for v in images.values():
+            f = d / v.get("file", "")
+            if "file" in v and v["file"] not in keep_old and f.is_file():
+                f.unlink()
+        raise
     meta = {"scene": str(Path(scene.path).resolve().relative_to(scenes.ROOT.parent))
             if Path(scene.path).resolve().is_relative_to(scenes.ROOT.parent) else str(scene.path),
             "scene_digest": scene.digest, "store_format": STORE_FORMAT, "integrator_version": integrator.VERSION,
@@ -239,4 +289,8 @@ def update(scene: Scene, kinds=KINDS, progress=None) -> dict:
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "update_seconds": time.perf_counter() - t0}
     _write_json(d / "meta.json", meta)
+    keep = {v["file"] for v in images.values() if "file" in v} | {"meta.json"}
+    for f in d.iterdir():  # the old set, and leftovers of interrupted updates
+        if f.is_file() and f.name not in keep and (f.suffix == ".exr" or f.name.startswith(".")):
+            f.unlink()
     return meta

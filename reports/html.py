@@ -5,6 +5,7 @@ It computes nothing the gate would disagree with: every number comes from ``resu
 from __future__ import annotations
 
 from pathlib import Path
+from urllib.parse import quote
 
 from jinja2 import Environment, FileSystemLoader, Undefined, select_autoescape
 from markupsafe import Markup
@@ -28,6 +29,8 @@ def _env() -> Environment:
         return f"{v:.{digits}g}"
 
     env.filters["num"] = num
+    # Every href and src: a scene named "a#b?c%d" must still link (autoescaping alone does not do that).
+    env.filters["urlpath"] = lambda p: quote(str(p), safe="/")
     env.filters["pct"] = lambda v: "–" if v is None or isinstance(v, Undefined) else f"{100 * v:.2f} %"
     return env
 

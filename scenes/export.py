@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .meshio import write_ply
 from .model import Scene
 
 EXPORT_FORMAT = "whitted-scene-export"
@@ -203,7 +204,7 @@ def write_mitsuba_xml(scene: Scene, path: Path, *, pattern: str | None = None, s
         if not isinstance(value, dict):  # a mitsuba.Mesh object
             ply = path.with_name(f"{path.stem}_mesh_{key}.ply")
             shape = scene.shapes[int(key.split("_")[-1])]
-            _write_ply(ply, shape.vertices, shape.faces)
+            write_ply(ply, shape.vertices, shape.faces)
             written.append(ply)
             bsdf = translate.bsdf_dict(scene, shape)
             lines.append(f'  <shape type="ply" id="{key}">')
@@ -270,21 +271,3 @@ def _xml_value(name: str, v, depth: int) -> list[str]:
     m = np.array(v.matrix, dtype=np.float64)  # a ScalarTransform4f
     vals = " ".join(repr(float(x)) for x in m.ravel())
     return [f'{pad}<transform name="{name}"><matrix value="{vals}"/></transform>']
-
-
-def _write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
-    v = np.ascontiguousarray(vertices, dtype="<f4")
-    f = np.ascontiguousarray(faces, dtype="<u4")
-    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(v)}\nproperty float x\n"
-              f"property float y\nproperty float z\nelement face {len(f)}\n"
-              "property list uchar uint vertex_indices\nend_header\n").encode()
-    rows = np.empty(len(f), dtype=[("n", "u1"), ("i", "<u4", (3,))])
-    rows["n"], rows["i"] = 3, f
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".ply", dir=path.parent)
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(header)
-        fh.write(v.tobytes())
-        fh.write(rows.tobytes())
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)

@@ -20,6 +20,26 @@ MAX_LIGHTS = 64
 MAX_SHAPES = 100_000
 MAX_TRIANGLES = 5_000_000
 MAX_MESH_BYTES = 512 << 20
+MAX_VERTICES = 3 * MAX_TRIANGLES  # per mesh file, checked from the header before anything is read
+MAX_INLINE = 100_000              # inline vertices or faces per mesh (larger meshes belong in a file)
+# The work a scene can ask for (SPEC.md section 5): both renderers skip a reflected or refracted ray whose
+# weight is below MIN_WEIGHT and spawn at most MAX_SPECULAR_RAYS of them per camera sample; a scene whose
+# worst case (ray_bound) exceeds MAX_RAYS is refused before anything renders.
+MIN_WEIGHT = 1e-4
+MAX_SPECULAR_RAYS = 65536
+MAX_RAYS = 10 ** 11
+
+
+def ray_bound(pixels: int, spp: int, max_depth: int, n_lights: int, has_glass: bool, has_mirror: bool) -> int:
+    """An upper bound on the rays of one render: every tree node traces its ray and one shadow ray per light.
+    Glass splits each node in two (at most 2^(depth+1) - 1 nodes, and the budget); mirrors make a chain."""
+    if has_glass:
+        nodes = min(2 ** (max_depth + 1) - 1, 1 + MAX_SPECULAR_RAYS)
+    elif has_mirror:
+        nodes = max_depth + 1
+    else:
+        nodes = 1
+    return pixels * spp * nodes * (1 + n_lights)
 MAX_COORD = 1e9                # |coordinate| anywhere in a scene
 MAX_RADIOMETRIC = 1e30         # intensities, irradiances, radiances (scaled scenes need large ones)
 

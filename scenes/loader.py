@@ -9,7 +9,9 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import re
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -79,15 +81,22 @@ def _typename(x: Any) -> str:
             dict: "table"}.get(type(x), type(x).__name__)
 
 
+def _show(x) -> str:
+    """A number for a message; integers too large for a float are shown by their size."""
+    if isinstance(x, int) and abs(x) > 1e300:
+        return f"an integer of {len(str(abs(x)))} digits"
+    return f"{x:g}"
+
+
 def _bounds(ctx: _Ctx, key: str, x: float, f: FD.F, what: str = "") -> bool:
     if f.lo is not None and (x < f.lo or (f.lo_open and x == f.lo)):
         if f.lo == 0 and not f.lo_open:
-            ctx.error(key, f"{what}must not be negative (got {x:g})")
+            ctx.error(key, f"{what}must not be negative (got {_show(x)})")
         else:
-            ctx.error(key, f"{what}must be {'>' if f.lo_open else '>='} {f.lo:g} (got {x:g})")
+            ctx.error(key, f"{what}must be {'>' if f.lo_open else '>='} {f.lo:g} (got {_show(x)})")
         return False
     if f.hi is not None and x > f.hi:
-        ctx.error(key, f"{what}must be <= {f.hi:g} (got {x:g})")
+        ctx.error(key, f"{what}must be <= {f.hi:g} (got {_show(x)})")
         return False
     return True
 
@@ -95,6 +104,9 @@ def _bounds(ctx: _Ctx, key: str, x: float, f: FD.F, what: str = "") -> bool:
 def _number(ctx: _Ctx, key: str, x: Any, what: str = "", limit: float = FD.MAX_COORD) -> float | None:
     if not _is_num(x):
         ctx.error(key, f"{what}must be a number, not {_typename(x)}")
+        return None
+    if isinstance(x, int) and abs(x) > limit:  # before float(): a 400-digit integer overflows it
+        ctx.error(key, f"{what}must be within +-{limit:g} (got {_show(x)})")
         return None
     x = float(x)
     if not math.isfinite(x):
@@ -150,9 +162,12 @@ def _value(ctx: _Ctx, key: str, x: Any, f: FD.F) -> Any:
         if not isinstance(x, list) or not x:
             ctx.error(key, "must be a non-empty array of [x, y, z] arrays")
             return None
+        if len(x) > FD.MAX_INLINE:
+            ctx.error(key, f"{len(x)} inline vertices exceed the limit of {FD.MAX_INLINE} (use a mesh file)")
+            return None
         try:
             a = np.asarray(x, dtype=np.float64)
-        except (ValueError, TypeError):
+        except (ValueError, TypeError, OverflowError):
             a = None
         if a is None or a.ndim != 2 or a.shape[1] != 3 or any(isinstance(c, bool) for r in x
                                                               for c in (r if isinstance(r, list) else [r])):
@@ -163,10 +178,16 @@ def _value(ctx: _Ctx, key: str, x: Any, f: FD.F) -> Any:
             return None
         return a
     if k == "facelist":
+        if isinstance(x, list) and len(x) > FD.MAX_INLINE:
+            ctx.error(key, f"{len(x)} inline faces exceed the limit of {FD.MAX_INLINE} (use a mesh file)")
+            return None
         if not isinstance(x, list) or not x or not all(
                 isinstance(r, list) and len(r) == 3 and all(isinstance(i, int) and not isinstance(i, bool)
                                                            for i in r) for r in x):
             ctx.error(key, "must be a non-empty array of [i, j, k] integer arrays")
+            return None
+        if any(not 0 <= i < 2 ** 31 for r in x for i in r):
+            ctx.error(key, "face indices must be from 0 to 2^31 - 1")
             return None
         return np.asarray(x, dtype=np.int64)
     raise AssertionError(k)
@@ -250,6 +271,18 @@ def check_render_settings(ctx, t: dict, camera: Camera | None) -> bool:
     return ok
 
 
+def check_work(ctx, camera: Camera, render: RenderSettings, lights, materials) -> bool:
+    """Refuses a scene whose worst-case ray count (fields.ray_bound) is beyond fields.MAX_RAYS."""
+    kinds = {m.kind for m in materials.values()}
+    n = FD.ray_bound(camera.width * camera.height, render.spp, render.max_depth, len(lights), "glass" in kinds,
+                     "mirror" in kinds)
+    if n > FD.MAX_RAYS:
+        ctx.error("render.max_depth", f"the scene may trace up to {n:.3g} rays (pixels x spp x ray-tree nodes x "
+                  f"(1 + lights)), over the limit of {FD.MAX_RAYS:.0e}: lower max_depth, spp or the resolution")
+        return False
+    return True
+
+
 def _mesh(ctx: _Ctx, key: str, t: dict, folder: Path | None) -> Mesh | None:
     has_file, has_inline = t["file"] is not None, t["vertices"] is not None or t["faces"] is not None
     if has_file == has_inline:
@@ -260,24 +293,26 @@ def _mesh(ctx: _Ctx, key: str, t: dict, folder: Path | None) -> Mesh | None:
         if folder is None:
             ctx.error(f"{key}.file", "a scene given as text cannot refer to mesh files")
             return None
+        if "\x00" in t["file"]:
+            ctx.error(f"{key}.file", "contains a NUL character")
+            return None
         if rel.is_absolute() or ".." in rel.parts:
             ctx.error(f"{key}.file", f"{t['file']!r} must be a relative path inside the scene's folder")
             return None
-        path = (folder / rel).resolve()
-        if not path.is_relative_to(folder.resolve()):
-            ctx.error(f"{key}.file", f"{t['file']!r} resolves outside the scene's folder")
+        try:
+            path = (folder / rel).resolve()
+            if not path.is_relative_to(folder.resolve()):
+                ctx.error(f"{key}.file", f"{t['file']!r} resolves outside the scene's folder")
+                return None
+            data, why = read_regular(path, FD.MAX_MESH_BYTES)
+        except (OSError, ValueError) as exc:
+            ctx.error(f"{key}.file", f"cannot read {t['file']!r}: {getattr(exc, 'strerror', None) or exc}")
             return None
-        if not path.is_file():
-            ctx.error(f"{key}.file", f"mesh file {str(path)!r} does not exist")
-            return None
-        if path.stat().st_size > FD.MAX_MESH_BYTES:
-            ctx.error(f"{key}.file", f"mesh file is larger than {FD.MAX_MESH_BYTES >> 20} MiB")
+        if data is None:
+            ctx.error(f"{key}.file", f"mesh file {str(path)!r} {why}")
             return None
         try:
-            verts, faces = read_mesh(path.read_bytes(), path.suffix.lower())
-        except OSError as exc:
-            ctx.error(f"{key}.file", f"cannot read {str(path)!r}: {exc.strerror or exc}")
-            return None
+            verts, faces = read_mesh(data, path.suffix.lower())
         except MeshReadError as exc:
             ctx.error(f"{key}.file", f"{path.name}: {exc}")
             return None
@@ -350,6 +385,9 @@ def _parse(text: str, file: str, folder: Path | None) -> tuple[Scene | None, lis
         m = re.search(r"at line (\d+)", str(exc))
         ctx.problems.append(Problem("error", file, "", f"TOML syntax error: {exc}",
                                     int(m.group(1)) if m else None))
+        return None, ctx.problems
+    except RecursionError:  # hundreds of nested arrays or inline tables
+        ctx.problems.append(Problem("error", file, "", "TOML nested too deeply (arrays or inline tables)"))
         return None, ctx.problems
     top_spec = dict(FD.TOP)
     known = set(top_spec) | {"camera", "render", "lights", "materials", "shapes"}
@@ -430,6 +468,8 @@ def _parse(text: str, file: str, folder: Path | None) -> tuple[Scene | None, lis
     if not lights and all(render_t and c == 0 for c in (render_t or {}).get("ambient", (0, 0, 0))):
         ctx.warn("lights", "the scene has no lights and no ambient term: it renders black")
 
+    if not any(p.severity == "error" for p in ctx.problems):
+        check_work(ctx, camera, render, lights, materials)
     if any(p.severity == "error" for p in ctx.problems):
         return None, ctx.problems
     content = {"camera": dataclasses.asdict(camera), "render": dataclasses.asdict(render),
@@ -445,16 +485,39 @@ def _parse(text: str, file: str, folder: Path | None) -> tuple[Scene | None, lis
     return scene, ctx.problems
 
 
+def read_regular(path: Path, limit: int) -> tuple[bytes | None, str]:
+    """A regular file's bytes, at most ``limit`` of them, or (None, why not). Never blocks on a FIFO or
+    reads a device forever: the file is opened without blocking and must be a regular file."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except FileNotFoundError:
+        return None, "does not exist"
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = "a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device or socket"
+            return None, f"is {kind}, not a regular file"
+        if st.st_size > limit:
+            return None, f"is larger than {limit >> 20} MiB"
+        with os.fdopen(os.dup(fd), "rb") as f:
+            data = f.read(limit + 1)
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        return None, f"is larger than {limit >> 20} MiB"
+    return data, ""
+
+
 def _read(path: Path) -> tuple[str | None, list[Problem]]:
     """The file's text, or the one problem that stops it being read."""
     try:
-        data = path.read_bytes() if path.stat().st_size <= MAX_SCENE_BYTES else None
-    except FileNotFoundError:
-        return None, [Problem("error", str(path), "", "file does not exist")]
+        if "\x00" in str(path):
+            return None, [Problem("error", str(path).replace("\x00", "\\0"), "", "file name contains a NUL character")]
+        data, why = read_regular(path, MAX_SCENE_BYTES)
     except OSError as exc:
         return None, [Problem("error", str(path), "", f"cannot read the file: {exc.strerror or exc}")]
     if data is None:
-        return None, [Problem("error", str(path), "", f"file is larger than {MAX_SCENE_BYTES >> 20} MiB")]
+        return None, [Problem("error", str(path), "", f"file {why}")]
     try:
         return data.decode("utf-8"), []
     except UnicodeDecodeError as exc:
@@ -500,4 +563,7 @@ def override_render(scene: Scene, overrides: dict) -> Scene:
             t[k] = _value(ctx, f"render.{k}", list(v) if isinstance(v, tuple) else v, FD.RENDER[k])
     if ctx.problems or not check_render_settings(ctx, t, scene.camera):
         raise SceneError(ctx.problems)
-    return dataclasses.replace(scene, render=RenderSettings(**t))
+    render = RenderSettings(**t)
+    if not check_work(ctx, scene.camera, render, scene.lights, scene.materials):
+        raise SceneError(ctx.problems)
+    return dataclasses.replace(scene, render=render)

@@ -1,7 +1,13 @@
-"""Minimal PLY (ASCII and binary) and OBJ readers: positions and polygon faces, nothing else."""
+"""Minimal PLY (ASCII and binary) and OBJ readers: positions and polygon faces, nothing else.
+
+Counts are checked against the format's limits from the header, before anything is read, so a file that
+claims a billion vertices costs nothing.
+"""
 from __future__ import annotations
 
 import numpy as np
+
+from .fields import MAX_TRIANGLES, MAX_VERTICES
 
 
 class MeshReadError(ValueError):
@@ -35,7 +41,15 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         if tok[0] == "format":
             fmt = tok[1] if len(tok) > 1 else None
         elif tok[0] == "element" and len(tok) == 3:
-            elements.append((tok[1], int(tok[2]), []))
+            try:
+                count = int(tok[2])
+            except ValueError:
+                raise MeshReadError(f"PLY element {tok[1]!r} has a count that is not an integer ({tok[2][:40]!r})") from None
+            limit = MAX_VERTICES if tok[1] == "vertex" else MAX_TRIANGLES
+            if not 0 <= count <= limit:
+                raise MeshReadError(f"PLY element {tok[1]!r} claims {_count(count)} entries; "
+                                    f"the limit is 0 to {limit}")
+            elements.append((tok[1], count, []))
         elif tok[0] == "property" and elements:
             if tok[1] == "list" and len(tok) == 5:
                 elements[-1][2].append((tok[4], "list", _PLY_TYPES.get(tok[2]), _PLY_TYPES.get(tok[3])))
@@ -49,6 +63,12 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         for p in props:
             if p[2] is None or (p[1] == "list" and p[3] is None):
                 raise MeshReadError(f"unknown property type in PLY element {name!r}")
+        if name == "vertex" and any(p[1] == "list" for p in props):
+            raise MeshReadError("the PLY vertex element has a list property; only scalar x, y, z are read")
+        if name == "vertex" and not all(c in [p[0] for p in props] for c in "xyz"):
+            raise MeshReadError("the PLY vertex element has no x, y and z properties")
+        if name == "face" and [p[1] for p in props].count("list") != 1:
+            raise MeshReadError("the PLY face element needs exactly one list property (vertex_indices)")
     verts, faces = None, []
     if fmt == "ascii":
         tokens = body.split()
@@ -68,13 +88,16 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
                 names = [p[0] for p in props]
                 verts = np.array([[r[names.index(c)] for c in "xyz"] for r in rows], dtype=np.float64)
             elif name == "face":
-                faces = [r[0] for r in rows]
+                li = [p[1] for p in props].index("list")
+                faces = [r[li] for r in rows]
     else:
         endian = "<" if fmt == "binary_little_endian" else ">"
         off = 0
         for name, count, props in elements:
             if all(p[1] == "scalar" for p in props):
                 dt = np.dtype([(p[0], endian + p[2]) for p in props])
+                if off + dt.itemsize * count > len(body):
+                    raise MeshReadError(f"PLY file is shorter than its {count} {name} entries")
                 arr = np.frombuffer(body, dtype=dt, count=count, offset=off)
                 off += dt.itemsize * count
                 if name == "vertex":
@@ -110,6 +133,10 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     return verts, _fan(faces)
 
 
+def _count(n: int) -> str:
+    return str(n) if abs(n) < 10 ** 15 else f"a {len(str(abs(n)))}-digit number of"
+
+
 def read_obj(text: str) -> tuple[np.ndarray, np.ndarray]:
     verts, polys = [], []
     for lineno, line in enumerate(text.splitlines(), 1):
@@ -120,10 +147,15 @@ def read_obj(text: str) -> tuple[np.ndarray, np.ndarray]:
             if len(tok) < 4:
                 raise MeshReadError(f"OBJ line {lineno}: a vertex needs x y z")
             verts.append([float(t) for t in tok[1:4]])
+            if len(verts) > MAX_VERTICES:
+                raise MeshReadError(f"OBJ file has more than {MAX_VERTICES} vertices")
         elif tok[0] == "f":
             idx = []
             for t in tok[1:]:
                 i = int(t.split("/")[0])
+                if i == 0 or abs(i) > len(verts):
+                    raise MeshReadError(f"OBJ line {lineno}: vertex index {_count(i)} is out of range "
+                                        f"({len(verts)} vertices so far)")
                 idx.append(i - 1 if i > 0 else len(verts) + i)
             if len(idx) < 3:
                 raise MeshReadError(f"OBJ line {lineno}: a face needs 3 or more vertices")
@@ -139,7 +171,7 @@ def read_mesh(data: bytes, suffix: str) -> tuple[np.ndarray, np.ndarray]:
             return read_obj(data.decode("utf-8", "replace"))
     except MeshReadError:
         raise
-    except (ValueError, IndexError, TypeError, UnicodeError) as exc:  # truncated or garbled file
+    except (ValueError, IndexError, TypeError, UnicodeError, OverflowError) as exc:  # truncated or garbled file
         raise MeshReadError(f"cannot parse the mesh file ({exc})") from None
     raise MeshReadError(f"unsupported mesh file type {suffix!r} (use .ply or .obj)")
 

@@ -11,7 +11,6 @@ import os
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -207,8 +206,13 @@ def test_an_undeclared_pattern_is_assumed_and_said(tmp_path):
 def test_exact_references_at_other_spp_are_made_once_and_cached(tmp_path, monkeypatch):
     monkeypatch.setenv("WHITTED_CACHE", str(tmp_path))
     scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
-    with ThreadPoolExecutor(3) as pool:  # racing makers: one entry, every caller gets it whole
-        refs = list(pool.map(lambda _: cache.exact_reference(scene, 9), range(3)))
+    maker = ("import sys, hashlib, scenes; from reference import cache; "
+             "r = cache.exact_reference(scenes.load(sys.argv[1]), 9); print(hashlib.sha256(r.exact.tobytes()).hexdigest())")
+    procs = [subprocess.Popen([PY, "-c", maker, str(scene.path)], cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                              env={**os.environ, "WHITTED_CACHE": str(tmp_path)}) for _ in range(3)]
+    shas = {p.communicate(timeout=300)[0].strip() for p in procs}  # racing makers: one entry, all see it whole
+    assert all(p.returncode == 0 for p in procs) and len(shas) == 1
+    refs = [cache.exact_reference(scene, 9)]
     entries = list(tmp_path.glob("canonical/hard_shadow/*"))
     assert len(entries) == 1 and entries[0].name.startswith(scene.digest[:16]) and "-c9-" in entries[0].name
     for ref in refs:

@@ -180,7 +180,8 @@ def test_interrupted_update_keeps_the_old_reference(tmp_path, monkeypatch):
         store.update(s)  # the exact image is rewritten, then Ctrl-C during the converged passes
     assert store.status(s).state == "fresh"  # the same scene: the rewritten exact image is as valid
     assert {p.name for p in d.iterdir()} == set(before)  # no temporary files left behind
-    assert (d / "converged.exr").read_bytes() == before["converged.exr"]
+    conv = json.loads(before["meta.json"])["images"]["converged"]["file"]
+    assert (d / conv).read_bytes() == before[conv]
     assert json.loads((d / "meta.json").read_text()) == json.loads(before["meta.json"])
     assert store.load(s).exact.shape == (192, 256, 3)
 

@@ -28,8 +28,10 @@ def _main(argv=None) -> int:
     r.add_argument("--force", action="store_true", help="overwrite an existing output file")
     args = ap.parse_args(argv)
 
+    import os
+
     import scenes
-    from scenes.images import srgb_encode, write_exr, write_png
+    from scenes.images import ImageError, srgb_encode, write_exr, write_png
 
     try:
         scene = scenes.load(args.scene)
@@ -38,20 +40,36 @@ def _main(argv=None) -> int:
     except scenes.SceneError as exc:
         print(exc, file=sys.stderr)
         return 2
-    for out in filter(None, (args.output, args.png)):
-        if Path(out).exists() and not args.force:
+    outs = [o for o in (args.output, args.png) if o is not None]
+    if any(o == "" for o in outs):
+        print(f"{'-o' if args.output == '' else '--png'}: an empty file name", file=sys.stderr)
+        return 2
+    if args.png is not None and Path(args.png).resolve() == Path(args.output).resolve():
+        print(f"--png {args.png}: the same file as -o; give the PNG its own name", file=sys.stderr)
+        return 2
+    for out in outs:
+        p = Path(out)
+        if p.exists() and not args.force:
             print(f"{out}: exists; pass --force to overwrite it", file=sys.stderr)
+            return 2
+        if p.exists() and not p.is_file():
+            print(f"{out}: is not a regular file", file=sys.stderr)
+            return 2
+        parent = p.resolve().parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK):
+            print(f"{out}: cannot write there (folder {parent} {'is not writable' if parent.is_dir() else 'does not exist'})",
+                  file=sys.stderr)
             return 2
     if args.threads is not None and not 1 <= args.threads <= 1024:
         print(f"--threads: must be from 1 to 1024 (got {args.threads})", file=sys.stderr)
         return 2
-    if args.seed < 0:
-        print(f"--seed: must not be negative (got {args.seed})", file=sys.stderr)
+    if not 0 <= args.seed < 2 ** 63:
+        print(f"--seed: must be from 0 to 2^63 - 1 (got {args.seed})", file=sys.stderr)
         return 2
 
     from tqdm import tqdm
 
-    from . import render
+    from . import RenderError, render
 
     bar = tqdm(total=scene.camera.width * scene.camera.height, unit="px", unit_scale=True, leave=False,
                desc=scene.name, disable=None, mininterval=0.25)
@@ -61,19 +79,45 @@ def _main(argv=None) -> int:
 
     print(f"{scene.name}: rendering {scene.camera.width}x{scene.camera.height} at {scene.render.spp} spp "
           f"({scene.render.pattern})", file=sys.stderr, flush=True)
+    result = None
     try:
         result = render(scene, threads=args.threads, seed=args.seed, progress=progress)
     except KeyboardInterrupt:
+        pass
+    except RenderError as exc:
         bar.close()
+        print(f"{args.scene}: {exc}; nothing written", file=sys.stderr)
+        return 2
+    if result is None:  # interrupted: out of the except block, the traceback and its frames are gone
+        bar.close()
+        import gc
+        gc.collect()  # the core objects those frames held, before nanobind's leak check at exit
         print("interrupted: nothing written", file=sys.stderr)
         return 130
     bar.close()
+    # Both files are made under temporary names first and renamed only when both exist, so a failure
+    # leaves neither (and never half of a pair).
+    import tempfile
+    done: list[tuple[str, str]] = []
     try:
-        write_exr(args.output, result.image)
-        if args.png:
-            write_png(args.png, srgb_encode(result.image))
-    except OSError as exc:
-        print(f"{exc.filename or args.output}: cannot write ({exc.strerror or exc})", file=sys.stderr)
+        for out, write in ((args.output, lambda t: write_exr(t, result.image)),
+                           (args.png, lambda t: write_png(t, srgb_encode(result.image)))):
+            if out is None:
+                continue
+            target = out
+            fd, tmp = tempfile.mkstemp(suffix=Path(out).suffix, dir=Path(out).resolve().parent)
+            os.close(fd)
+            done.append((tmp, out))
+            write(tmp)
+            os.chmod(tmp, 0o644)
+        for tmp, out in done:
+            target = out
+            os.replace(tmp, out)
+    except (OSError, ImageError) as exc:
+        for tmp, _ in done:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        print(f"{target}: cannot write ({getattr(exc, 'strerror', None) or exc})", file=sys.stderr)
         return 2
     s = result.stats
     print(f"{scene.name}: {scene.camera.width}x{scene.camera.height} at {result.spp} spp in {s['seconds']:.3f} s, "

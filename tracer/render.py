@@ -19,6 +19,10 @@ FAULTS = {"no_shadows": _core.FAULT_NO_SHADOWS, "constant_fresnel": _core.FAULT_
           "shared_sequence": _core.FAULT_SHARED_SEQUENCE}
 
 
+class RenderError(ValueError):
+    """A render whose result would be wrong: pixels that overflow float32 (radiance above 3.4e38)."""
+
+
 @dataclass
 class Render:
     """What one render produced. ``image`` is H x W x 3 float32 linear RGB radiance."""
@@ -101,7 +105,8 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
     """
     if not isinstance(scene, Scene):
         raise TypeError("tracer.render takes a scenes.Scene (use scenes.load(path))")
-    scene = scene.with_overrides(spp=spp, pattern=pattern) if (spp or pattern) else scene
+    if spp is not None or pattern is not None:  # spp=0 or pattern="" is refused there, never ignored
+        scene = scene.with_overrides(spp=spp, pattern=pattern)
     st = scene.render
     if threads is None:
         threads = os.cpu_count() or 1
@@ -121,6 +126,9 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
     bg_amb = np.array([st.background, st.ambient], dtype=np.float64)
     result: dict = {}
 
+    done = threading.Event()  # set by the worker itself: Thread.join and is_alive cannot be trusted after
+    # a KeyboardInterrupt inside join() on CPython 3.11 (the thread then looks finished while it runs on)
+
     def run():
         try:
             result["stats"] = core.render(st.max_depth, st.spp, st.pattern == "jittered", bg_amb, seed, threads,
@@ -129,23 +137,36 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
                                           faults, _points)
         except BaseException as exc:  # surfaced in the calling thread
             result["error"] = exc
+        finally:
+            done.set()
 
     # Not a daemon: a daemon thread still inside the core at interpreter exit is unwound by force and
-    # aborts the process. Whatever interrupts us (even inside start()), the core is cancelled and joined.
+    # aborts the process. Whatever interrupts us (even inside start()), the core is cancelled and waited for.
     worker = threading.Thread(target=run, name="tracer-render")
+    started = False
     try:
         worker.start()
-        while worker.is_alive():
-            worker.join(0.05)
+        started = True
+        while not done.wait(0.05):
             if progress is not None:
                 progress(control.pixels_done, w * h)
     finally:
-        if worker.is_alive():
+        started = started or worker.ident is not None  # (Ctrl-C inside start() after the thread began)
+        if started and not done.is_set():
             control.cancel()
+        while started and not done.is_set():
+            try:
+                done.wait(0.1)
+            except KeyboardInterrupt:  # a second Ctrl-C: still cancelled, still waited for
+                control.cancel()
+        if started:
             worker.join()
     if "error" in result:
         raise result["error"]
     stats = dict(result["stats"])
+    if stats.get("overflowed_pixels"):
+        raise RenderError(f"{stats['overflowed_pixels']} pixels overflow float32 (a value or its variance above "
+                          "3.4e38): the scene's radiances are too large for a float image")
     rays = sum(stats[k] for k in ("camera_rays", "shadow_rays", "reflection_rays", "refraction_rays"))
     stats.update(rays=rays, threads=threads, bvh_seconds=core.build_seconds, primitives=core.primitives,
                  rays_per_second=rays / stats["seconds"] if stats["seconds"] > 0 else float("nan"),

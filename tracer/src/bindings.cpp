@@ -126,6 +126,8 @@ struct CoreScene {
         stats["reflection_rays"] = counts.reflection;
         stats["refraction_rays"] = counts.refraction;
         stats["nonfinite_samples"] = counts.nonfinite;
+        stats["overflowed_pixels"] = counts.overflowed;
+        stats["truncated_samples"] = counts.truncated;
         return stats;
     }
 };
@@ -138,6 +140,8 @@ NB_MODULE(_core, m) {
         .def(nb::init<>())
         .def_prop_ro("pixels_done", [](const wt::Control& c) { return c.pixels_done.load(); })
         .def("cancel", [](wt::Control& c) { c.cancel.store(true); });
+    m.attr("MIN_WEIGHT") = wt::kMinWeight;
+    m.attr("MAX_SPECULAR_RAYS") = wt::kMaxSpecularRays;
     m.attr("FAULT_NO_SHADOWS") = static_cast<uint32_t>(wt::kNoShadows);
     m.attr("FAULT_CONSTANT_FRESNEL") = static_cast<uint32_t>(wt::kConstantFresnel);
     m.attr("FAULT_CORRELATED_JITTER") = static_cast<uint32_t>(wt::kCorrelatedJitter);

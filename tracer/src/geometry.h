@@ -34,6 +34,13 @@ inline Vec3 vmax(const Vec3& a, const Vec3& b) { return {std::max(a.x, b.x), std
 // move 0.5 % of the pixels of a scene placed 1e5 from the origin.
 constexpr double kRelativeOffset = 1e-11;
 
+// The ray tree's bounds (SPEC.md, "The work a scene can ask for"), the same in the reference integrator:
+// a reflected or refracted ray whose weight (the product of the specular factors above it, largest
+// channel) is below kMinWeight is not traced (Whitted's adaptive tree depth), and no camera sample spawns
+// more than kMaxSpecularRays reflected and refracted rays (counted in pre-order, reflection first).
+constexpr double kMinWeight = 1e-4;
+constexpr int kMaxSpecularRays = 65536;
+
 struct Aabb {
     Vec3 lo{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),
             std::numeric_limits<double>::infinity()};

@@ -86,6 +86,7 @@ struct alignas(64) Samples {
     double L[3][kLanes];
     double occluded[kLanes];   // lights occluded at the camera ray's own (diffuse) hit
     int32_t shape[kLanes], material[kLanes];  // first hit, -1 for a miss
+    int32_t spent[kLanes];                     // reflected and refracted rays this sample has spawned
     unsigned reflection, refraction;           // lanes to which a reflected / refracted ray contributed
 };
 
@@ -105,10 +106,10 @@ struct TileTracer {
     Vec3 albedo_at(const Material& m, int32_t prim, double a, double b) const {
         if (m.kind != MatKind::Checker) return m.albedo0;
         const Rect& r = s.bvh.rects[s.bvh.prims[prim].index];
-        // Squares are counted from the rectangle's (-u, -v) corner; that corner's square has albedo0.
-        long long i = static_cast<long long>(std::floor((a + r.hu) / m.square));
-        long long j = static_cast<long long>(std::floor((b + r.hv) / m.square));
-        return ((i + j) & 1) ? m.albedo1 : m.albedo0;
+        // Squares are counted from the rectangle's (-u, -v) corner; that corner's square has albedo0. The
+        // parity is taken in double: a tiny square makes indices far beyond any integer type.
+        const double i = std::floor((a + r.hu) / m.square), j = std::floor((b + r.hv) / m.square);
+        return std::fmod(std::fabs(i) + std::fabs(j), 2.0) == 1.0 ? m.albedo1 : m.albedo0;
     }
 
     // Shades one packet at the given depth: background for misses, ambient and one shadow packet per light
@@ -283,7 +284,23 @@ struct TileTracer {
             V(std::numeric_limits<double>::infinity()).store(T.p.tmax);
             (w * ((V(1.0) - F) * eta * eta)).store(T.w[0], T.w[1], T.w[2]);
         }
-        select(glass, w * F, w * reflectance).store(R.w[0], R.w[1], R.w[2]);
+        const V3 rw = select(glass, w * F, w * reflectance);
+        rw.store(R.w[0], R.w[1], R.w[2]);
+        // The tree's bounds (geometry.h): too light a branch is not traced, nor one past the budget.
+        reflect &= max(max(rw.x, rw.y), rw.z) >= V(kMinWeight);
+        if (refract) refract &= max(max(V::load(T.w[0]), V::load(T.w[1])), V::load(T.w[2])) >= V(kMinWeight);
+        for (Mask lanes = reflect | refract; lanes; lanes &= lanes - 1) {
+            const int k = __builtin_ctz(lanes);
+            for (Mask* child : {&reflect, &refract}) {
+                if (!((*child >> k) & 1u)) continue;
+                if (acc.spent[k] >= kMaxSpecularRays) {
+                    *child &= ~(1u << k);
+                    if (acc.spent[k]++ == kMaxSpecularRays) counts.truncated++;
+                } else {
+                    acc.spent[k]++;
+                }
+            }
+        }
         R.p.active = reflect;
         T.p.active = refract;
         acc.reflection |= reflect;
@@ -317,7 +334,7 @@ struct TileTracer {
         V3::splat(1, 1, 1).store(cam.w[0], cam.w[1], cam.w[2]);
         V3::splat(0, 0, 0).store(acc.L[0], acc.L[1], acc.L[2]);
         V(0.0).store(acc.occluded);
-        for (int l = 0; l < kLanes; ++l) acc.shape[l] = acc.material[l] = -1;
+        for (int l = 0; l < kLanes; ++l) acc.shape[l] = acc.material[l] = -1, acc.spent[l] = 0;
         acc.reflection = acc.refraction = 0;
         cam.p.active = n >= kLanes ? (kLanes >= 32 ? ~0u : (1u << kLanes) - 1) : (1u << n) - 1;
         counts.camera += n;
@@ -484,12 +501,17 @@ struct TileTracer {
             const size_t pix = static_cast<size_t>(y0 + jj / tw) * c.width + (x0 + jj % tw);
             const PixelSums& ps = sums[jj];
             const double n = spp;
+            bool overflow = false;
             for (int ch = 0; ch < 3; ++ch) {
                 double mean = ps.sum[ch] / n;
                 double var = n > 1 ? std::max(0.0, (ps.sum2[ch] - n * mean * mean) / (n - 1)) / n : 0.0;
                 out.image[3 * pix + ch] = static_cast<float>(mean);
                 out.variance[3 * pix + ch] = static_cast<float>(var);
+                // Finite doubles can still be beyond float32 (or their squares beyond double): counted,
+                // and refused by tracer.render, never passed on silently as Inf.
+                overflow |= !std::isfinite(out.image[3 * pix + ch]) || !std::isfinite(out.variance[3 * pix + ch]);
             }
+            counts.overflowed += overflow;
             out.reflection[pix] = static_cast<float>(ps.refl / n);
             out.refraction[pix] = static_cast<float>(ps.refr / n);
             out.occluded[pix] = static_cast<float>(ps.occ / n);

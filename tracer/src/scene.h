@@ -65,9 +65,11 @@ struct Control {
 
 struct RayCounts {
     uint64_t camera = 0, shadow = 0, reflection = 0, refraction = 0, nonfinite = 0;
+    uint64_t overflowed = 0;   // pixels whose mean or variance is beyond float32's range
+    uint64_t truncated = 0;    // camera samples whose tree reached kMaxSpecularRays
     void add(const RayCounts& o) {
         camera += o.camera; shadow += o.shadow; reflection += o.reflection; refraction += o.refraction;
-        nonfinite += o.nonfinite;
+        nonfinite += o.nonfinite; overflowed += o.overflowed; truncated += o.truncated;
     }
 };
 
