@@ -69,7 +69,7 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
             raise MeshReadError("the PLY vertex element has no x, y and z properties")
         if name == "face" and [p[1] for p in props].count("list") != 1:
             raise MeshReadError("the PLY face element needs exactly one list property (vertex_indices)")
-    verts, faces = None, []
+    verts, faces, triangles = None, [], None
     if fmt == "ascii":
         tokens = body.split()
         pos = 0
@@ -110,8 +110,10 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
                     if off + dt.itemsize * count <= len(body):
                         arr = np.frombuffer(body, dtype=dt, count=count, offset=off)
                         if (arr["n"] == 3).all():
-                            rows = [[r] for r in arr["i"].tolist()]
+                            rows = []
                             off += dt.itemsize * count
+                            if name == "face":  # stays an array: no Python list per triangle
+                                triangles = arr["i"].astype(np.int64)
                 if rows is None:
                     rows = []
                     for _ in range(count):
@@ -126,11 +128,11 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
                                 sdt = np.dtype(endian + ct)
                                 row.append(np.frombuffer(body, sdt, 1, off)[0]); off += sdt.itemsize
                         rows.append(row)
-                if name == "face":
+                if name == "face" and triangles is None:
                     faces = [r[[p[1] for p in props].index("list")] for r in rows]
     if verts is None:
         raise MeshReadError("PLY file has no vertex element with x, y, z")
-    return verts, _fan(faces)
+    return verts, (triangles if triangles is not None else _fan(faces))
 
 
 def _count(n: int) -> str:

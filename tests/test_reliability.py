@@ -387,3 +387,75 @@ def test_scene_names_with_url_characters_link_correctly(tmp_path):
     page = (out / "scenes" / "a#b?c%d.html").read_text()
     for link in re.findall(r'src="([^"]+)"', page):
         assert (out / "scenes" / unquote(link)).resolve().exists(), link
+
+
+# ---- fuzz: random valid scenes at the extremes ---------------------------------------------------------------
+
+def random_scene(rng: np.random.Generator) -> str:
+    """A scene at the format's extremes: scales from 1e-6 to 1e6, depths to 64, radiances to 1e30, glass in
+    mirrors, tiny and huge shapes."""
+    scale = 10.0 ** rng.choice([-6, -3, 0, 3, 6])
+    off = rng.choice([0.0, 1e3 * scale, 1e5 * scale]) if scale <= 1e3 else 0.0
+    v = lambda a: "[" + ", ".join(f"{x:.17g}" for x in a) + "]"  # noqa: E731
+    eye = rng.normal(size=3) * 3 * scale + off
+    eye[2] = abs(eye[2]) + 3 * scale
+    look = np.array([off, off, off]) + rng.normal(size=3) * 0.1 * scale
+    k = int(rng.integers(1, 3))
+    pattern = rng.choice(["centers", "jittered"])
+    out = [f"format = 1\n[camera]\neye = {v(eye)}\nlook_at = {v(look)}\nfov_y = {rng.uniform(5, 170):.6g}\n"
+           f"width = {int(rng.integers(1, 17))}\nheight = {int(rng.integers(1, 17))}\n"
+           f"[render]\nmax_depth = {int(rng.choice([0, 1, 5, 20, 40, 64]))}\nspp = {k * k}\n"
+           f'pattern = "{pattern}"\n']
+    if rng.random() < 0.3:
+        out.append(f"background = {v(10.0 ** rng.uniform(-3, 30, 3))}\n")
+    if rng.random() < 0.2:
+        out.append(f"ambient = {v(10.0 ** rng.uniform(-3, 30, 3))}\n")
+    for _ in range(int(rng.integers(0, 4))):
+        if rng.random() < 0.7:
+            out.append(f'[[lights]]\ntype = "point"\nposition = {v(rng.normal(size=3) * 2 * scale + off)}\n'
+                       f"intensity = {v(10.0 ** rng.uniform(-30, 30, 3))}\n")
+        else:
+            out.append(f'[[lights]]\ntype = "directional"\ndirection = {v(rng.normal(size=3))}\n'
+                       f"irradiance = {v(10.0 ** rng.uniform(-30, 30, 3))}\n")
+    out.append('[materials.d]\ntype = "diffuse"\nalbedo = [0.5, 0.6, 0.7]\n[materials.m]\ntype = "mirror"\n'
+               f'[materials.g]\ntype = "glass"\nior_inside = {rng.uniform(1.01, 3):.4g}\n'
+               f'ior_outside = {rng.choice([1.0, 1.33, 1.5])}\n'
+               f'[materials.c]\ntype = "checker"\nalbedo0 = [0.9, 0.9, 0.9]\nalbedo1 = [0.1, 0.1, 0.1]\n'
+               f"square = {10.0 ** rng.uniform(-12, 3) * scale:.6g}\n")
+    for _ in range(int(rng.integers(1, 6))):
+        kind = rng.choice(["sphere", "rectangle", "mesh"])
+        mat = rng.choice(["d", "m", "g"])
+        c = rng.normal(size=3) * scale + off
+        if kind == "sphere":
+            out.append(f'[[shapes]]\ntype = "sphere"\nmaterial = "{mat}"\ncenter = {v(c)}\n'
+                       f"radius = {10.0 ** rng.uniform(-4, 1) * scale:.6g}\n")
+        elif kind == "rectangle":
+            n = rng.normal(size=3)
+            out.append(f'[[shapes]]\ntype = "rectangle"\nmaterial = "{rng.choice(["d", "m", "g", "c"])}"\n'
+                       f"center = {v(c)}\nnormal = {v(n)}\nu_axis = {v(np.cross(n, rng.normal(size=3)))}\n"
+                       f"size = {v(10.0 ** rng.uniform(-3, 2, 2) * scale)}\n")
+        else:
+            pts = c + rng.normal(size=(4, 3)) * scale
+            out.append(f'[[shapes]]\ntype = "mesh"\nmaterial = "{mat}"\nvertices = [{", ".join(v(p) for p in pts)}]\n'
+                       "faces = [[0, 1, 2], [0, 2, 3], [1, 3, 2], [0, 3, 1]]\n")
+    return "".join(out)
+
+
+@pytest.mark.slow
+def test_fuzz_random_valid_scenes_at_the_extremes(tmp_path):
+    rng = np.random.default_rng(20261216)
+    texts = [random_scene(rng) for _ in range(40)]
+    (tmp_path / "scenes.json").write_text(json.dumps(texts))
+    per_scene = 30.0
+    p = subprocess.run([PY, str(ROOT / "tests/tracers/fuzz_worker.py"), str(tmp_path / "scenes.json"), "--mitsuba"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=per_scene * 2 * len(texts))
+    assert p.returncode == 0, p.stderr[-3000:]  # no crash
+    rows = [json.loads(line) for line in p.stdout.splitlines() if line.startswith("{")]
+    assert len(rows) == len(texts)
+    outcomes = [r["outcome"] for r in rows]
+    assert "nonfinite" not in outcomes, [r for r in rows if r["outcome"] == "nonfinite"]
+    assert outcomes.count("ok") >= len(texts) // 2, outcomes  # most are rendered, not refused
+    for r in rows:
+        assert r["seconds"] < per_scene, r  # no hang
+        if r["outcome"] == "ok":
+            assert r["mitsuba_finite"] and r["mitsuba_seconds"] < per_scene, r
