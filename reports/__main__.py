@@ -21,6 +21,8 @@ def main(argv=None) -> int:
     ap.add_argument("--update-references", action="store_true", help="re-render stale references first")
     ap.add_argument("--path-spp", type=int, default=64, help="spp of the path-traced comparison (0: skip it)")
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--no-sweeps", action="store_true",
+                    help="skip the quick speed-accuracy sweep and the stability sweeps (the gate only)")
     g = ap.add_argument_group("another tracer")
     g.add_argument("--tracer-cmd", help='gate this command instead of the built-in tracer, e.g. '
                    '"prog {scene_json} {out} --spp {spp}"')
@@ -66,7 +68,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     try:
         results = build.run(paths, build.Options(out=out, update_references=args.update_references,
-                                                 path_spp=args.path_spp, threads=args.threads, tracer=tracer))
+                                                 path_spp=args.path_spp, threads=args.threads, tracer=tracer,
+                                                 sweeps=not args.no_sweeps))
     except build.ReportError as exc:
         print(exc, file=sys.stderr)
         return 2
@@ -118,6 +121,11 @@ def summary_table(results: dict) -> str:
         lines.append(f"\ntracer under test: {t['label']} ({t['command']}), pattern {t['pattern']}")
         if t.get("note"):
             lines.append(f"note: {t['note']}")
+    sp = results.get("speed")
+    if sp:
+        lines.append(f"\nspeed against accuracy: {'quick sweep of this run' if sp['source'] == 'quick' else 'make bench of ' + str(sp['generated'])}")
+    if results.get("phases"):
+        lines.append("phases: " + ", ".join(f"{k.split(':')[0]} {v:.1f} s" for k, v in results["phases"].items()))
     lines.append(f"\n{sm['passed']} of {sm['scenes']} scenes pass; Mitsuba {results['versions']['variant']}"
                  f" ({results['versions']['variant_reason']}); {results['seconds']:.1f} s")
     return "\n".join(lines)

@@ -8,6 +8,7 @@ import os
 import platform
 import shutil
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +17,9 @@ import numpy as np
 
 import scenes
 from reference import external
+
+from . import quick
+from .stability import run as stability_run
 from scenes.images import ImageError, srgb_encode, write_png
 
 MARKER = ".whitted-report"
@@ -79,6 +83,7 @@ class Options:
     threads: int | None = None
     candidate_fn: object = None  # (scene, mode) -> gate.Candidate; the built-in tracer when None
     tracer: object = None  # a reference.external.Tracer: gate that program instead of the built-in tracer
+    sweeps: bool = True  # the quick speed-accuracy sweep and the stability sweeps (built-in tracer only)
 
 
 def tracer_info(opts: Options) -> dict:
@@ -240,22 +245,75 @@ def load_optional(path: Path):
         return None
 
 
+def _current(path: Path) -> dict | None:
+    """A thorough run's data (make bench / make stability) when it is newer than the code it measured: the
+    compiled tracer and the gate's thresholds."""
+    data = load_optional(path)
+    if not data or not path.exists():
+        return None
+    try:
+        import tracer
+        from reference.gate import GATE_FILE
+        code = max(Path(tracer._core.__file__).stat().st_mtime, GATE_FILE.stat().st_mtime)
+    except (OSError, AttributeError):
+        return None
+    return data if path.stat().st_mtime > code else None
+
+
+def _phase(name: str, phases: dict):
+    """Times one phase of the main job and says on the console when it starts."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def timed():
+        print(f"== {name} ==", file=sys.stderr, flush=True)
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            phases[name] = time.perf_counter() - t
+    return timed()
+
+
 def run(paths: list[Path], opts: Options) -> dict:
     from tqdm import tqdm
     prepare_folder(opts.out)
     t0 = time.perf_counter()
+    phases: dict[str, float] = {}
     results = {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
                "git_commit": git_commit(), "machine": machine(), "versions": versions(),
                "tracer": tracer_info(opts), "scenes": []}
-    bar = tqdm(paths, desc="scenes", unit="scene", disable=None)
-    for p in bar:
-        bar.set_postfix_str(p.stem)
-        results["scenes"].append(run_scene(Path(p), opts, bar))
-    bar.close()
-    results["seconds"] = time.perf_counter() - t0
+    with _phase(f"gate: {len(paths)} scenes, tracer and references", phases):
+        bar = tqdm(paths, desc="scenes", unit="scene", disable=None, file=sys.stderr)
+        for p in bar:
+            bar.set_postfix_str(p.stem)
+            results["scenes"].append(run_scene(Path(p), opts, bar))
+        bar.close()
     results["summary"] = {"scenes": len(results["scenes"]), "passed": sum(s["passed"] for s in results["scenes"]),
                           "failed": sum(not s["passed"] for s in results["scenes"])}
-    results["bench"] = load_optional(ROOT / "out" / "bench" / "bench.json")
-    results["stability"] = load_optional(ROOT / "out" / "stability" / "stability.json")
+    ok = [Path(p) for p, s in zip(paths, results["scenes"]) if s.get("verdicts")]
+    bench_file, stab_file = ROOT / "out" / "bench" / "bench.json", ROOT / "out" / "stability" / "stability.json"
+    thorough = _current(bench_file)
+    results["speed"] = None
+    if thorough is not None:
+        results["speed"] = {"source": "make bench", "generated": thorough.get("generated"), "data": thorough}
+    elif opts.sweeps and opts.tracer is None and ok:
+        with _phase(f"quick speed-accuracy sweep: {len(ok)} scenes x {len(quick.SPPS)} spp x 2 renderers", phases):
+            qbar = tqdm(total=len(ok), desc="sweep", unit="scene", disable=None, file=sys.stderr)
+            data = quick.sweep(ok, progress=lambda i, n, name: (qbar.update(1), qbar.set_postfix_str(name)))
+            qbar.close()
+        data["generated"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        results["speed"] = {"source": "quick", "generated": data["generated"], "data": data}
+    stability = _current(stab_file)
+    results["stability"] = None
+    if stability is not None:
+        results["stability"] = {**stability, "source": "make stability"}
+    elif opts.sweeps and opts.tracer is None:
+        import contextlib
+        with _phase("stability sweeps and stress scenes", phases), contextlib.redirect_stdout(sys.stderr):
+            results["stability"] = {**stability_run(), "source": "this run"}
+    results["bench"] = results["speed"]["data"] if results["speed"] else None
+    results["seconds"] = time.perf_counter() - t0
+    results["phases"] = phases
     (opts.out / "results.json").write_text(json.dumps(results, indent=2))
     return results

@@ -10,7 +10,7 @@ from urllib.parse import quote
 from jinja2 import Environment, FileSystemLoader, Undefined, select_autoescape
 from markupsafe import Markup
 
-from .svg import line_chart
+from .svg import colour_for, line_chart
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
@@ -78,7 +78,7 @@ def stability_charts(stab: dict | None) -> list:
     for name, sw in stab.get("sweeps", {}).items():
         series = [{"label": label, "x": [r["x"] for r in rows], "y": [max(r["error"], 1e-12) for r in rows]}
                   for label, rows in sw["series"].items()]
-        marks = [{"x": x, "label": f"{label} fails", "colour": "#dc2626" if i == 0 else "#7c3aed"}
+        marks = [{"x": x, "label": f"{label} fails", "colour": colour_for(label, i)}
                  for i, (label, x) in enumerate(sw.get("fails_at", {}).items()) if x is not None]
         charts.append({"name": name, "note": sw.get("note", ""), "svg": Markup(line_chart(
             series, title=sw.get("title", name), xlabel=sw.get("xlabel", "x"), ylabel=sw.get("ylabel", "error"),

@@ -154,17 +154,22 @@ def stress_table() -> list[dict]:
     return rows
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m reports.stability", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(OUT / "stability.json"))
-    args = ap.parse_args(argv)
+def run() -> dict:
+    """Every sweep and the stress table (the main job calls this too)."""
     t0 = time.perf_counter()
     from reports.build import machine, versions
     sweeps = {"scale": sweep_geometry("scale"), "distance": sweep_geometry("distance"), "depth": sweep_depth(),
               "spp": sweep_spp(), "ior": sweep_ior()}
-    result = {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "machine": machine(),
-              "versions": versions(), "fail_relative_mse": FAIL_RELMSE, "sweeps": sweeps, "stress": stress_table(),
-              "seconds": time.perf_counter() - t0}
+    return {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "machine": machine(),
+            "versions": versions(), "fail_relative_mse": FAIL_RELMSE, "sweeps": sweeps, "stress": stress_table(),
+            "seconds": time.perf_counter() - t0}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m reports.stability", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(OUT / "stability.json"))
+    args = ap.parse_args(argv)
+    result = run()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))
     for name, sw in sweeps.items():

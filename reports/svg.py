@@ -4,14 +4,32 @@ from __future__ import annotations
 import math
 from html import escape
 
-PALETTE = ["#2563eb", "#dc2626", "#059669", "#d97706", "#7c3aed", "#0891b2", "#db2777", "#4b5563"]
+PALETTE = ["#059669", "#d97706", "#7c3aed", "#0891b2", "#db2777", "#4b5563"]
+# One colour per renderer on every chart, whatever the series is called (matched in this order).
+RENDERER_COLOURS = (("scalar", "#f97316"), ("mitsuba", "#dc2626"), ("embree", "#059669"), ("numpy", "#7c3aed"),
+                    ("tracer", "#2563eb"))
+
+
+def colour_for(label: str, i: int) -> str:
+    low = label.lower()
+    if " vs " in low:  # a comparison of two renderers is neither's colour
+        return "#6b7280"
+    for key, colour in RENDERER_COLOURS:
+        if key in low:
+            return colour
+    return PALETTE[i % len(PALETTE)]
 
 
 def _ticks(lo: float, hi: float, log: bool) -> list[float]:
     if log:
         a, b = math.floor(math.log10(lo)), math.ceil(math.log10(hi))
         step = max(1, (b - a) // 6)
-        return [10.0 ** k for k in range(a, b + 1, step)]
+        ticks = [10.0 ** k for k in range(a, b + 1, step)]
+        if sum(lo <= t <= hi for t in ticks) < 2:  # under a decade or two: 1, 2, 5 of each decade
+            ticks = [m * 10.0 ** k for k in range(a, b + 1) for m in (1, 2, 5)]
+        if sum(lo <= t <= hi for t in ticks) < 2:  # still too narrow: plain linear ticks
+            return _ticks(lo, hi, False)
+        return ticks
     span = hi - lo or 1.0
     step = 10 ** math.floor(math.log10(span / 5))
     for m in (1, 2, 5, 10):
@@ -38,7 +56,9 @@ def line_chart(series: list[dict], *, title: str, xlabel: str, ylabel: str, logx
     pts = [(x, y) for s in series for x, y in zip(s["x"], s["y"])
            if x is not None and y is not None and math.isfinite(x) and math.isfinite(y)
            and (not logx or x > 0) and (not logy or y > 0)]
-    L, R, T, B = 64, 150, 30, 46
+    # the legend sits right of the plot: wide enough for its longest label (about 6 px a character)
+    L, T, B = 64, 30, 46
+    R = max(150, 44 + int(6.2 * max((len(s["label"]) for s in series), default=0)))
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {height}" width="{width}" '
            f'height="{height}" role="img" aria-label="{escape(title)}" class="chart">',
            f'<text x="{L}" y="18" font-size="13" font-weight="bold">{escape(title)}</text>']
@@ -85,15 +105,18 @@ def line_chart(series: list[dict], *, title: str, xlabel: str, ylabel: str, logx
                        f'stroke-dasharray="4 3"/><text x="{X + 3:.1f}" y="{T + 12}" font-size="10" '
                        f'fill="{m.get("colour", "#dc2626")}">{escape(m["label"])}</text>')
     for i, s in enumerate(series):
-        colour = s.get("colour", PALETTE[i % len(PALETTE)])
+        colour = s.get("colour") or colour_for(s["label"], i)
         p = [(tx(x), ty(y)) for x, y in zip(s["x"], s["y"]) if x is not None and y is not None
              and math.isfinite(x) and math.isfinite(y) and (not logx or x > 0) and (not logy or y > 0)]
         if len(p) > 1:
             d = " ".join(f"{a:.1f},{b:.1f}" for a, b in p)
             dash = ' stroke-dasharray="5 3"' if s.get("dash") else ""
             out.append(f'<polyline points="{d}" fill="none" stroke="{colour}" stroke-width="1.8"{dash}/>')
-        for a, b in p:
-            out.append(f'<circle cx="{a:.1f}" cy="{b:.1f}" r="2.6" fill="{colour}"/>')
+        raw = [(x, y) for x, y in zip(s["x"], s["y"]) if x is not None and y is not None
+               and math.isfinite(x) and math.isfinite(y) and (not logx or x > 0) and (not logy or y > 0)]
+        for (a, b), (x, y) in zip(p, raw):  # hover: the point's values
+            out.append(f'<circle cx="{a:.1f}" cy="{b:.1f}" r="3" fill="{colour}"><title>{escape(s["label"])}: '
+                       f'{escape(xlabel)} {x:.4g}, {escape(ylabel)} {y:.4g}</title></circle>')
         ly = T + 14 + 16 * i
         out.append(f'<line x1="{L + pw + 10}" y1="{ly - 4}" x2="{L + pw + 28}" y2="{ly - 4}" stroke="{colour}" '
                    f'stroke-width="2"/><text x="{L + pw + 32}" y="{ly}" font-size="10">{escape(s["label"])}</text>')

@@ -344,7 +344,7 @@ def test_damaged_references_fail_alone_and_the_report_is_still_written(tmp_path)
     (d / "meta.json").write_text(json.dumps(meta))
     env = {**os.environ, "WHITTED_REFERENCE_STORE": str(dst)}
     out = tmp_path / "report"
-    r = subprocess.run([PY, "-m", "reports", "--out", str(out), "--path-spp", "0",
+    r = subprocess.run([PY, "-m", "reports", "--out", str(out), "--path-spp", "0", "--no-sweeps",
                         *(str(ROOT / f"scenes/canonical/{n}.toml") for n in ("hard_shadow", "two_lights",
                                                                              "directional_sun"))],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
@@ -374,7 +374,8 @@ def test_scene_names_with_url_characters_link_correctly(tmp_path):
     src.write_text((ROOT / "scenes/canonical/hard_shadow.toml").read_text())
     env = {**os.environ, "WHITTED_REFERENCE_STORE": str(tmp_path / "store")}
     out = tmp_path / "report"
-    r = subprocess.run([PY, "-m", "reports", "--out", str(out), "--path-spp", "0", str(src)], cwd=ROOT, env=env,
+    r = subprocess.run([PY, "-m", "reports", "--out", str(out), "--path-spp", "0", "--no-sweeps", str(src)],
+                       cwd=ROOT, env=env,
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     from urllib.parse import unquote

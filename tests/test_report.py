@@ -46,7 +46,7 @@ def report(tmp_path_factory):
     try:
         out = tmp / "out"
         paths = [ROOT / "scenes/canonical/hard_shadow.toml", ROOT / "scenes/canonical/mirror_sphere.toml", evil]
-        results = build.run(paths, build.Options(out=out, path_spp=4, candidate_fn=candidate))
+        results = build.run(paths, build.Options(out=out, path_spp=4, candidate_fn=candidate, sweeps=False))
         index = html.write(results, out)
     finally:
         mp.undo()
@@ -124,3 +124,69 @@ def test_report_in_a_real_browser(report):
         page.screenshot(path=str(SHOTS / "scene_failing.png"), full_page=True)
         browser.close()
     assert errors == []
+
+
+# ---- the whole picture in the first report ---------------------------------------------------------------
+
+def test_charts_have_ticks_whole_legends_one_colour_per_renderer_and_hover_values():
+    import re
+    from reports.svg import colour_for, line_chart
+    svg = line_chart([{"label": "tracer (2 threads), a long label for the legend", "x": [1, 2], "y": [0.021, 0.034]},
+                      {"label": "Mitsuba llvm", "x": [1, 2], "y": [0.025, 0.04]}],
+                     title="t", xlabel="threads", ylabel="seconds", logy=True)
+    width = float(re.search(r'viewBox="0 0 (\d+)', svg).group(1))
+    ticks = re.findall(r'text-anchor="end">([^<]+)</text>', svg)  # the y axis's labels
+    assert len(ticks) >= 2, ticks  # a range inside one decade still gets labelled ticks
+    legend = re.findall(r'<text x="([\d.]+)" y="[\d.]+" font-size="10">([^<]+)</text>', svg)
+    for x, text in legend:  # about 6 px a character must fit
+        assert float(x) + 6.2 * len(text) <= width, (x, text, width)
+    assert colour_for("tracer (2 threads)", 0) == colour_for("tracer", 3) != colour_for("Mitsuba llvm", 0)
+    assert colour_for("Mitsuba", 5) == colour_for("Mitsuba llvm", 0)
+    assert svg.count("<title>") == 4 and "seconds 0.021" in svg
+
+
+def test_a_current_thorough_run_is_shown_instead_of_the_quick_one(tmp_path):
+    import os
+    import time as _time
+    from reports.build import _current
+    f = tmp_path / "bench.json"
+    f.write_text(json.dumps({"generated": "then", "scenes": {}}))
+    assert _current(f)["generated"] == "then"  # newer than the compiled core and gate.toml
+    old = _time.time() - 10 * 365 * 86400
+    os.utime(f, (old, old))
+    assert _current(f) is None  # made before the code it measured: the quick sweep is shown
+
+
+@pytest.mark.slow
+@pytest.mark.browser
+def test_a_fresh_main_job_shows_speed_accuracy_stability_and_the_gate(tmp_path):
+    import re
+    import subprocess
+    import sys
+    out = tmp_path / "report"
+    r = subprocess.run([sys.executable, "-m", "reports", "--out", str(out)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert re.search(r"phases: gate [\d.]+ s, quick speed-accuracy sweep [\d.]+ s, stability sweeps", r.stdout)
+    for phase in ("== gate", "== quick speed-accuracy sweep", "== stability sweeps"):
+        assert phase in r.stderr
+    from playwright.sync_api import sync_playwright
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--headless", "--no-sandbox", "--disable-gpu"])
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        page.goto((out / "index.html").as_uri())
+        assert page.locator("#scenes tr.scene").count() == 10
+        assert page.locator("#scenes .badge.pass").count() >= 20
+        src = page.inner_text("#speed-source")  # a fresh clone has no make bench data: the quick sweep
+        assert "quick" in src or "make bench" in src
+        speed = page.locator("h2#speed ~ div.charts svg")
+        assert speed.count() >= 11  # the summary and one chart per scene
+        assert page.locator("h2#speed ~ div.charts svg").first.locator("circle").count() >= 8
+        stab = page.locator("h2#stability ~ div.charts svg")
+        assert stab.count() >= 5 and all(stab.nth(i).locator("circle").count() > 0 for i in range(stab.count()))
+        assert re.search("Made by this run|make stability", page.inner_text("#stability-source"))
+        for i in range(stab.count()):  # every axis labelled
+            assert stab.nth(i).locator("text[text-anchor=end]").count() >= 2
+        page.locator("#speed").scroll_into_view_if_needed()
+        page.screenshot(path=str(SHOTS / "speed_accuracy.png"), full_page=True)
+        browser.close()

@@ -23,10 +23,11 @@ def test_a_wheel_in_a_fresh_venv_gates_a_tracer_from_an_empty_folder(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     wheel = next(wheels.glob("whitted_suite-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
+    meta = json.loads(zipfile.ZipFile(wheel).read("reference/images/canonical/whitted_1980/meta.json"))
+    stored = [f"reference/images/canonical/whitted_1980/{meta['images'][k]['file']}"
+              for k in ("exact", "conditioning", "converged")]
     for needed in ("scenes/canonical/whitted_1980.toml", "scenes/canonical/knot.ply", "scenes/export.schema.json",
-                   "reference/gate.toml", "reference/images/canonical/whitted_1980/exact.exr",
-                   "reference/images/canonical/whitted_1980/conditioning.exr",
-                   "reference/images/canonical/whitted_1980/converged.exr", "reports/templates/index.html.j2"):
+                   "reference/gate.toml", "reports/templates/index.html.j2", *stored):
         assert needed in names, needed
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
