@@ -8,13 +8,22 @@ SOURCES := pyproject.toml CMakeLists.txt $(wildcard tracer/src/*.cpp tracer/src/
 # Mitsuba's llvm variant needs LLVM >= 16; reference/variant.py also searches for it on its own.
 export DRJIT_LIBLLVM_PATH ?= $(firstword $(wildcard /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 /usr/lib/x86_64-linux-gnu/libLLVM-1[6-9].so /usr/lib/llvm-1[6-9]/lib/libLLVM.so))
 
-.PHONY: report report-tracer test test-fast bench stability references clean
+.PHONY: build report report-tracer test test-fast bench stability references clean
 
+# A fresh venv, or a changed pyproject.toml: the full install (build isolation, every dependency). Only C++ or
+# CMake sources changed: rebuild in place without isolation (the venv has scikit-build-core and nanobind
+# from the dev extra), a few seconds instead of most of a minute.
 $(STAMP): $(SOURCES)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	if [ -f $(STAMP) ] && [ -z "$(filter pyproject.toml,$?)" ] && $(PY) -c "import scikit_build_core, nanobind" 2>/dev/null; then \
+		$(PY) -m pip install -q --no-build-isolation --no-deps -e . ; \
+	else \
+		$(PY) -m pip install -q --upgrade pip && $(PY) -m pip install -q -e '.[dev]' ; \
+	fi
 	touch $(STAMP)
+
+## Rebuild the C++ core after an edit (incremental; what every target does first)
+build: $(STAMP)
 
 ## Main job: render every canonical scene, check it against its reference, write out/report/index.html
 report: $(STAMP)

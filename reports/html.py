@@ -68,6 +68,23 @@ def bench_charts(bench: dict | None) -> dict:
                       for label, rows in data.items()]
             out["scaling"].append(Markup(line_chart(series, title=title, xlabel=xlabel, ylabel="seconds",
                                                     logx=key != "threads", logy=True, width=460, height=300)))
+    emb = bench.get("embree") or {}
+    if emb.get("primary"):
+        series = []
+        for who, key in (("tracer", "tracer_mrays"), ("Embree-16", "embree_mrays")):
+            for threads in (1, 2):
+                rows = [r for r in emb["primary"] if r["threads"] == threads]
+                series.append({"label": f"{who} ({threads} thread{'s' if threads > 1 else ''})", "dash": threads == 1,
+                               "x": [r["triangles"] for r in rows], "y": [r[key] for r in rows]})
+        out["scaling"].append(Markup(line_chart(series, title="Primary rays against Embree 3 (rtcIntersect16)",
+                                                xlabel="triangles", ylabel="Mrays/s", logx=True, logy=True,
+                                                width=460, height=300)))
+    if emb.get("build"):
+        series = [{"label": who, "x": [r["triangles"] for r in emb["build"]], "y": [r[key] for r in emb["build"]]}
+                  for who, key in (("tracer BVH build", "tracer_seconds"), ("Embree build (default)", "embree_seconds"))]
+        out["scaling"].append(Markup(line_chart(series, title="BVH build time", xlabel="triangles", ylabel="seconds",
+                                                logx=True, logy=True, width=460, height=300)))
+    out["embree_skipped"] = emb.get("skipped")
     return out
 
 

@@ -172,7 +172,7 @@ def main(argv=None) -> int:
     result = run()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))
-    for name, sw in sweeps.items():
+    for name, sw in result["sweeps"].items():
         print(f"{name}: fails at {sw['fails_at'] or 'nowhere in range'}")
     print(f"wrote {args.out} in {result['seconds']:.0f} s; `make report` charts it")
     return 0

@@ -35,12 +35,19 @@ def test_main_job_with_a_broken_scene_fails_with_its_message(tmp_path):
 def test_benchmark_runs_and_records_its_targets(tmp_path):
     out = tmp_path / "bench.json"
     r = run("-m", "reports.bench", "scenes/canonical/hard_shadow.toml", "--repeats", "1", "--size", "64", "--spps", "1,4",
-            "--tri-counts", "100,1000", "--sphere-counts", "1,8", "--out", out)
+            "--tri-counts", "100,1000", "--sphere-counts", "1,8", "--embree-sizes", "1000,4000", "--out", out)
     assert r.returncode == 0, r.stderr[-2000:]
     data = json.loads(out.read_text())
     assert {"equal_spp", "scenes", "scaling", "targets", "machine", "versions", "settings"} <= set(data)
     assert "time to equal error" in r.stdout and "Targets (measured, not asserted)" in r.stdout
     assert data["scenes"]["hard_shadow"]["series"]["Mitsuba llvm"][0]["relative_mse"] > 0
+    emb = data["embree"]  # the anchor runs where libembree-dev is installed (.ci/run installs it), else says why
+    if "skipped" in emb:
+        assert "libembree-dev" in emb["skipped"] or "compile" in emb["skipped"]
+    else:
+        assert [(r["triangles"] > 0, r["threads"]) for r in emb["primary"]] == [(True, 1), (True, 2)] * 2
+        assert all(r["embree_hits"] > 0 and r["ratio"] > 0 for r in emb["primary"]) and len(emb["build"]) == 2
+        assert any("Embree-16" in t["target"] for t in data["targets"])
 
 
 def test_stability_sweeps_run_and_mark_failures(tmp_path):
