@@ -350,7 +350,7 @@ def part_embree(args) -> dict:
             builds_e.append(embree(2)["build_seconds"])
         bt, be = statistics.median(builds_t), statistics.median(builds_e)
         out["build"].append({"triangles": len(mesh.faces), "tracer_seconds": bt, "embree_seconds": be,
-                             "ratio": be / bt})
+                             "ratio": be / bt, "tracer_sah_cost": core.sah_cost, "tracer_nodes": core.bvh_nodes})
         for threads in (1, 2):
             tt, te, hits = [], [], None
             for _ in range(args.repeats):

@@ -155,6 +155,7 @@ NB_MODULE(_core, m) {
         .def_ro("build_seconds", &CoreScene::build_seconds)
         .def_prop_ro("bvh_nodes", [](const CoreScene& s) { return s.data.bvh.nodes.size(); })
         .def_prop_ro("primitives", [](const CoreScene& s) { return s.data.bvh.prims.size(); })
+        .def_prop_ro("sah_cost", [](const CoreScene& s) { return s.data.bvh.sah_cost(); })
         .def("render", &CoreScene::render, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
              "threads"_a, "image"_a, "variance"_a, "shape_id"_a, "material"_a, "reflection"_a,
              "refraction"_a, "occluded"_a, "control"_a, "faults"_a = 0, "points"_a = nb::none());

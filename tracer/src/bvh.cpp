@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <thread>
 
 namespace wt {
 
@@ -56,26 +57,29 @@ void Bvh::build() {
     for (size_t i = 0; i < triangles.size(); ++i)
         triangle_normals[i] = normalize(cross(triangles[i].e1, triangles[i].e2));
     const uint32_t n = static_cast<uint32_t>(prims.size());
-    std::vector<uint32_t> ids(n);
-    std::vector<Aabb> boxes(n);
-    std::vector<Vec3> cents(n);
+    // The build partitions these records themselves (not indices into arrays of boxes), so every pass
+    // reads memory in order: on a million triangles the indirection was a cache miss per primitive.
+    std::vector<PrimRef> refs(n);
     for (uint32_t i = 0; i < n; ++i) {
-        ids[i] = i;
-        boxes[i] = bounds(prims[i]);
-        cents[i] = boxes[i].centre();
+        refs[i].box = bounds(prims[i]);
+        refs[i].c = refs[i].box.centre();
+        refs[i].id = i;
     }
-    nodes.clear();
-    nodes.reserve(n ? 2 * n : 1);
-    std::vector<Prim> ordered;
-    ordered.reserve(n);
+    BuildOut out;
+    out.nodes.reserve(n ? 2 * n : 1);
+    out.prims.reserve(n);
     if (n == 0) {
-        nodes.push_back(BvhNode{});
-        nodes.back().count = 0;
-        nodes.back().set_box(Aabb{});  // empty: no ray enters it
+        out.nodes.push_back(BvhNode{});
+        out.nodes.back().count = 0;
+        out.nodes.back().set_box(Aabb{});  // empty: no ray enters it
     } else {
-        build_rec(ids, boxes, cents, 0, n, ordered, 0);
+        const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
+        int par = 0;  // levels whose second subtree is built on a thread of its own: about 2 per core
+        while ((1u << par) < 2 * hw && par < 6) ++par;
+        build_rec(refs, 0, n, out, 0, par);
     }
-    prims.swap(ordered);
+    nodes.swap(out.nodes);
+    prims.swap(out.prims);
     // Store the triangles at their prims' indices (leaf order; the slots of other prims stay unused), so
     // that a leaf's triangles are neighbours in memory and the traversal reads them without going through
     // the prim: on a million-triangle mesh each indirection was one more cache miss per leaf.
@@ -92,28 +96,61 @@ void Bvh::build() {
     triangle_normals.swap(normals);
 }
 
-uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, std::vector<Vec3>& cents,
-                        uint32_t begin, uint32_t end, std::vector<Prim>& out, int depth) {
+// Appends the subtree ``sub`` (built on its own, indices local to it) after ``out``'s nodes and prims.
+static void append_subtree(BuildOut& out, const BuildOut& sub) {
+    const uint32_t node_offset = static_cast<uint32_t>(out.nodes.size());
+    const uint32_t prim_offset = static_cast<uint32_t>(out.prims.size());
+    for (BvhNode nd : sub.nodes) {
+        nd.first += nd.count ? prim_offset : node_offset;
+        out.nodes.push_back(nd);
+    }
+    out.prims.insert(out.prims.end(), sub.prims.begin(), sub.prims.end());
+}
+
+// Builds the two children of a node: the first here, the second on another thread while ``par`` > 0 and
+// the node is large (a subtree is built into its own buffers and appended: the same depth-first layout,
+// so the same tree as a serial build, whatever the number of threads). Returns the second child's index.
+uint32_t Bvh::build_children(std::vector<PrimRef>& refs, uint32_t begin, uint32_t mid, uint32_t end, BuildOut& out,
+                             int depth, int par) {
+    constexpr uint32_t kParallelMin = 4096;
+    if (par > 0 && end - begin >= kParallelMin) {
+        BuildOut right;
+        right.nodes.reserve(2 * (end - mid));
+        right.prims.reserve(end - mid);
+        std::thread worker([&] { build_rec(refs, mid, end, right, depth + 1, par - 1); });
+        build_rec(refs, begin, mid, out, depth + 1, par - 1);
+        worker.join();
+        const uint32_t second = static_cast<uint32_t>(out.nodes.size());
+        append_subtree(out, right);
+        return second;
+    }
+    build_rec(refs, begin, mid, out, depth + 1, 0);
+    return build_rec(refs, mid, end, out, depth + 1, 0);
+}
+
+uint32_t Bvh::build_rec(std::vector<PrimRef>& refs, uint32_t begin, uint32_t end, BuildOut& out, int depth,
+                        int par) {
     constexpr int kBins = 16;
     constexpr uint32_t kLeafMax = 4;
+    std::vector<BvhNode>& nodes = out.nodes;
     const uint32_t node_index = static_cast<uint32_t>(nodes.size());
     nodes.push_back(BvhNode{});
     nodes.back().count = 0;
     Aabb box, cbox;
     for (uint32_t i = begin; i < end; ++i) {
-        box.grow(boxes[ids[i]]);
-        cbox.grow(cents[ids[i]]);
+        box.grow(refs[i].box);
+        cbox.grow(refs[i].c);
     }
     nodes[node_index].set_box(box);
     const uint32_t count = end - begin;
 
     auto make_leaf = [&]() {
-        nodes[node_index].first = static_cast<uint32_t>(out.size());
+        nodes[node_index].first = static_cast<uint32_t>(out.prims.size());
         nodes[node_index].count = static_cast<uint16_t>(count);
         bool only = true;
         for (uint32_t i = begin; i < end; ++i) {
-            out.push_back(prims[ids[i]]);
-            only = only && out.back().kind == PrimKind::Triangle;
+            out.prims.push_back(prims[refs[i].id]);
+            only = only && out.prims.back().kind == PrimKind::Triangle;
         }
         nodes[node_index].triangles_only = only;
         return node_index;
@@ -123,46 +160,56 @@ uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, st
         Vec3 e = cbox.hi - cbox.lo;
         const int axis = e.x >= e.y && e.x >= e.z ? 0 : (e.y >= e.z ? 1 : 2);
         const uint32_t mid = begin + count / 2;
-        std::nth_element(ids.begin() + begin, ids.begin() + mid, ids.begin() + end,
-                         [&](uint32_t a, uint32_t b) { return cents[a][axis] < cents[b][axis]; });
-        build_rec(ids, boxes, cents, begin, mid, out, depth + 1);
-        nodes[node_index].first = build_rec(ids, boxes, cents, mid, end, out, depth + 1);
+        std::nth_element(refs.begin() + begin, refs.begin() + mid, refs.begin() + end,
+                         [&](const PrimRef& a, const PrimRef& b) { return a.c[axis] < b.c[axis]; });
+        const uint32_t second = build_children(refs, begin, mid, end, out, depth, par);
+        nodes[node_index].first = second;
         nodes[node_index].count = 0;
         nodes[node_index].axis = static_cast<uint8_t>(axis);
         return node_index;
     }
 
-    // Binned SAH over the centroid bounds, all three axes.
+    // Binned SAH over the centroid bounds, all three axes binned in one pass over the primitives.
+    double lo3[3], ext3[3];
+    bool ok3[3];
+    for (int axis = 0; axis < 3; ++axis) {
+        lo3[axis] = cbox.lo[axis];
+        ext3[axis] = cbox.hi[axis] - lo3[axis];
+        ok3[axis] = ext3[axis] > 0;
+    }
+    std::array<std::array<Aabb, kBins>, 3> bin_box{};
+    std::array<std::array<uint32_t, kBins>, 3> bin_n{};
+    for (uint32_t i = begin; i < end; ++i) {
+        const Aabb& b = refs[i].box;
+        for (int axis = 0; axis < 3; ++axis) {
+            if (!ok3[axis]) continue;
+            const int k = std::min(kBins - 1, static_cast<int>((refs[i].c[axis] - lo3[axis]) / ext3[axis] * kBins));
+            bin_n[axis][k]++;
+            bin_box[axis][k].grow(b);
+        }
+    }
     double best_cost = std::numeric_limits<double>::infinity();
     int best_axis = -1, best_split = 0;
     for (int axis = 0; axis < 3; ++axis) {
-        double lo = cbox.lo[axis], ext = cbox.hi[axis] - lo;
-        if (!(ext > 0)) continue;
-        std::array<Aabb, kBins> bin_box{};
-        std::array<uint32_t, kBins> bin_n{};
-        for (uint32_t i = begin; i < end; ++i) {
-            int b = std::min(kBins - 1, static_cast<int>((cents[ids[i]][axis] - lo) / ext * kBins));
-            bin_n[b]++;
-            bin_box[b].grow(boxes[ids[i]]);
-        }
+        if (!ok3[axis]) continue;
         std::array<double, kBins> right_area{};
         std::array<uint32_t, kBins> right_n{};
         Aabb acc;
         uint32_t accn = 0;
         for (int b = kBins - 1; b > 0; --b) {
-            acc.grow(bin_box[b]);
-            accn += bin_n[b];
+            acc.grow(bin_box[axis][b]);
+            accn += bin_n[axis][b];
             right_area[b] = acc.area();
             right_n[b] = accn;
         }
         Aabb left;
         uint32_t leftn = 0;
-        for (int s = 1; s < kBins; ++s) {
-            left.grow(bin_box[s - 1]);
-            leftn += bin_n[s - 1];
-            if (leftn == 0 || right_n[s] == 0) continue;
-            double cost = left.area() * leftn + right_area[s] * right_n[s];
-            if (cost < best_cost) { best_cost = cost; best_axis = axis; best_split = s; }
+        for (int sp = 1; sp < kBins; ++sp) {
+            left.grow(bin_box[axis][sp - 1]);
+            leftn += bin_n[axis][sp - 1];
+            if (leftn == 0 || right_n[sp] == 0) continue;
+            double cost = left.area() * leftn + right_area[sp] * right_n[sp];
+            if (cost < best_cost) { best_cost = cost; best_axis = axis; best_split = sp; }
         }
     }
     // Traversal cost 1 against one intersection per primitive: small nodes stop when a split does not pay.
@@ -174,23 +221,36 @@ uint32_t Bvh::build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, st
     }
     uint32_t mid;
     if (best_axis >= 0) {
-        double lo = cbox.lo[best_axis], ext = cbox.hi[best_axis] - lo;
-        auto it = std::partition(ids.begin() + begin, ids.begin() + end, [&](uint32_t id) {
-            int b = std::min(kBins - 1, static_cast<int>((cents[id][best_axis] - lo) / ext * kBins));
+        double lo = lo3[best_axis], ext = ext3[best_axis];
+        auto it = std::partition(refs.begin() + begin, refs.begin() + end, [&](const PrimRef& r) {
+            int b = std::min(kBins - 1, static_cast<int>((r.c[best_axis] - lo) / ext * kBins));
             return b < best_split;
         });
-        mid = static_cast<uint32_t>(it - ids.begin());
+        mid = static_cast<uint32_t>(it - refs.begin());
     } else {  // all centroids coincide: split the list in half
         mid = begin + count / 2;
         best_axis = 0;
     }
     if (mid == begin || mid == end) mid = begin + count / 2;
-    build_rec(ids, boxes, cents, begin, mid, out, depth + 1);
-    uint32_t second = build_rec(ids, boxes, cents, mid, end, out, depth + 1);
+    const uint32_t second = build_children(refs, begin, mid, end, out, depth, par);
     nodes[node_index].first = second;
     nodes[node_index].count = 0;
     nodes[node_index].axis = static_cast<uint8_t>(best_axis);
     return node_index;
+}
+
+double Bvh::sah_cost() const {
+    // Expected cost of a random ray through the root: 1 per inner node and 1 per primitive of each leaf,
+    // weighted by the area of the node relative to the root's.
+    auto area = [](const BvhNode& n) {
+        const double x = double(n.hi[0]) - n.lo[0], y = double(n.hi[1]) - n.lo[1], z = double(n.hi[2]) - n.lo[2];
+        return x < 0 ? 0.0 : 2 * (x * y + y * z + z * x);
+    };
+    const double root = area(nodes[0]);
+    if (!(root > 0)) return 0;
+    double cost = 0;
+    for (const BvhNode& n : nodes) cost += area(n) / root * (n.count ? n.count : 1.0);
+    return cost;
 }
 
 }  // namespace wt

@@ -31,6 +31,17 @@ struct alignas(32) BvhNode {
     void set_box(const Aabb& b);
 };
 
+struct PrimRef {  // what the build sorts: a primitive's box, its centre and its index
+    Aabb box;
+    Vec3 c;
+    uint32_t id;
+};
+
+struct BuildOut {  // a subtree under construction: its nodes (depth-first) and its prims in leaf order
+    std::vector<BvhNode> nodes;
+    std::vector<Prim> prims;
+};
+
 class Bvh {
 public:
     std::vector<Sphere> spheres;
@@ -41,11 +52,13 @@ public:
     std::vector<BvhNode> nodes;
 
     void build();  // traversal is in packet.cpp: rays are always traced in packets
+    double sah_cost() const;  // the tree's surface-area cost (inner nodes 1, primitives 1), for the bench
     Aabb bounds(const Prim& p) const;
 
 private:
-    uint32_t build_rec(std::vector<uint32_t>& ids, std::vector<Aabb>& boxes, std::vector<Vec3>& cents,
-                       uint32_t begin, uint32_t end, std::vector<Prim>& out, int depth);
+    uint32_t build_rec(std::vector<PrimRef>& refs, uint32_t begin, uint32_t end, BuildOut& out, int depth, int par);
+    uint32_t build_children(std::vector<PrimRef>& refs, uint32_t begin, uint32_t mid, uint32_t end, BuildOut& out,
+                            int depth, int par);
 };
 
 }  // namespace wt
