@@ -153,17 +153,37 @@ def part_error_time(paths, args) -> tuple[dict, list[dict]]:
                     Path(f"{tmp}_{spp}.npy").unlink()
         tr, mi = series["tracer (2 threads)"], series["Mitsuba llvm"]
         ratio = time_to_equal_error(tr, mi)
-        eq = next((a for a in tr if a["spp"] == 16), tr[-1]), next((b for b in mi if b["spp"] == 16), mi[-1])
-        table.append({"scene": s.name, "tracer_seconds": eq[0]["seconds"], "mitsuba_seconds": eq[1]["seconds"],
-                      "equal_spp_speedup": eq[1]["seconds"] / eq[0]["seconds"], "equal_error_ratio": ratio,
-                      "tracer_error_at_equal_time": _error_at_time(tr, eq[1]["seconds"]),
-                      "mitsuba_error_at_equal_time": eq[1]["relative_mse"]})
+        table.append(table_row(s.name, tr, mi, ratio))
         data[s.name] = {"series": series, "time_to_equal_error_ratio": ratio}
         print(f"{s.name:16s} " + "  ".join(f"{a['spp']:>3d}spp t {a['seconds']:.3f}/{b['seconds']:.3f}s "
                                              f"relMSE {a['relative_mse']:.2e}/{b['relative_mse']:.2e}"
                                              for a, b in zip(tr, mi) if a["spp"] in (1, 16, 256)), flush=True)
         print(f"{'':16s} time to equal error: Mitsuba / tracer = {ratio:.2f}x" if ratio else "", flush=True)
     return data, table
+
+
+def table_row(name: str, tr: list[dict], mi: list[dict], ratio) -> dict:
+    """One scene's line of the speed table: equal spp (16, or the last) and equal error."""
+    eq = next((a for a in tr if a["spp"] == 16), tr[-1]), next((b for b in mi if b["spp"] == 16), mi[-1])
+    return {"scene": name, "tracer_seconds": eq[0]["seconds"], "mitsuba_seconds": eq[1]["seconds"],
+            "equal_spp_speedup": eq[1]["seconds"] / eq[0]["seconds"], "equal_error_ratio": ratio,
+            "tracer_error_at_equal_time": _error_at_time(tr, eq[1]["seconds"]),
+            "mitsuba_error_at_equal_time": eq[1]["relative_mse"]}
+
+
+def summarize(err: dict, spps, labels=("tracer (2 threads)", "Mitsuba llvm")) -> dict:
+    """Per renderer and spp: the total time over scenes and the geometric-mean error."""
+    summary = {}
+    for label in labels:
+        rows = []
+        for spp in spps:
+            pts = [next(r for r in d["series"][label] if r["spp"] == spp) for d in err.values()]
+            if pts:
+                rows.append({"spp": spp, "seconds": sum(p["seconds"] for p in pts),
+                             "relative_mse": math.exp(statistics.fmean(math.log(max(p["relative_mse"], 1e-12))
+                                                                       for p in pts))})
+        summary[label] = rows
+    return summary
 
 
 def _loglog_interp(rows, key_x, key_y, x):
@@ -442,15 +462,7 @@ def main(argv=None) -> int:
     err, table = part_error_time(paths, args) if "error" not in args.skip else ({}, [])
     scaling = part_scaling(args) if "scaling" not in args.skip else {}
     embree = part_embree(args) if "embree" not in args.skip else {}
-    summary = {}
-    for label in ("tracer (2 threads)", "Mitsuba llvm"):
-        rows = []
-        for spp in args.spps:
-            pts = [next(r for r in d["series"][label] if r["spp"] == spp) for d in err.values()]
-            if pts:
-                rows.append({"spp": spp, "seconds": sum(p["seconds"] for p in pts),
-                             "relative_mse": math.exp(statistics.fmean(math.log(max(p["relative_mse"], 1e-12)) for p in pts))})
-        summary[label] = rows
+    summary = summarize(err, args.spps)
     result = {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "machine": machine(),
               "versions": versions(), "settings": {k: v for k, v in vars(args).items() if k not in ("out",)},
               "equal_spp": eq, "scenes": err, "table": table, "summary": summary if err else {},

@@ -7,7 +7,6 @@ report charts either; ``make bench`` is the thorough run (512 x 512, 1 to 256 sp
 """
 from __future__ import annotations
 
-import math
 import statistics
 import time
 
@@ -21,7 +20,7 @@ def sweep(paths, spps=SPPS, repeats: int = REPEATS, progress=None) -> dict:
     import tracer
     from reference import store
 
-    from .bench import _error_at_time, _errors, mitsuba_run, set_mi_threads, time_to_equal_error, tracer_run
+    from .bench import _errors, mitsuba_run, set_mi_threads, summarize, table_row, time_to_equal_error, tracer_run
     set_mi_threads(2)
     t0 = time.perf_counter()
     data, table = {}, []
@@ -42,24 +41,11 @@ def sweep(paths, spps=SPPS, repeats: int = REPEATS, progress=None) -> dict:
             series[MITSUBA].append({"spp": spp, "seconds": statistics.median(mt), **_errors(s, mr.image, ref)})
         tr, mi = series[TRACER], series[MITSUBA]
         ratio = time_to_equal_error(tr, mi, at_spp=max(spps))
-        eq = next((a for a in tr if a["spp"] == 16), tr[-1]), next((b for b in mi if b["spp"] == 16), mi[-1])
-        table.append({"scene": s.name, "tracer_seconds": eq[0]["seconds"], "mitsuba_seconds": eq[1]["seconds"],
-                      "equal_spp_speedup": eq[1]["seconds"] / eq[0]["seconds"], "equal_error_ratio": ratio,
-                      "tracer_error_at_equal_time": _error_at_time(tr, eq[1]["seconds"]),
-                      "mitsuba_error_at_equal_time": eq[1]["relative_mse"]})
+        table.append(table_row(s.name, tr, mi, ratio))
         data[s.name] = {"series": series, "time_to_equal_error_ratio": ratio}
         if progress:
             progress(i + 1, len(paths), s.name)
-    summary = {}
-    for label in (TRACER, MITSUBA):
-        rows = []
-        for spp in spps:
-            pts = [next(r for r in d["series"][label] if r["spp"] == spp) for d in data.values()]
-            if pts:
-                rows.append({"spp": spp, "seconds": sum(x["seconds"] for x in pts),
-                             "relative_mse": math.exp(statistics.fmean(math.log(max(x["relative_mse"], 1e-12))
-                                                                       for x in pts))})
-        summary[label] = rows
+    summary = summarize(data, spps, (TRACER, MITSUBA))
     return {"kind": "quick", "settings": {"spps": list(spps), "repeats": repeats, "size": "each scene's own",
                                           "alternating": True},
             "scenes": data, "summary": summary, "table": table, "seconds": time.perf_counter() - t0}
