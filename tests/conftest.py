@@ -34,6 +34,17 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
+    # A bad --tracer-cmd declaration is one usage error before any test runs (exit 4), not an error per test.
+    config._whitted_tracer = None
+    cmd = config.getoption("--tracer-cmd")
+    if cmd:
+        from reference.external import Tracer, UsageError
+        o = config.getoption
+        try:
+            config._whitted_tracer = Tracer(cmd, pattern=o("--tracer-pattern"), label=o("--tracer-label"),
+                                            spp=o("--tracer-spp"), timeout=o("--tracer-timeout"))
+        except UsageError as exc:
+            raise pytest.UsageError(str(exc)) from None
     # Fuzzing explores new inputs on every local run; in CI (CI=true) it replays a fixed sequence, so that
     # a submission's fate never rests on the draw. Failures found locally are kept in .hypothesis/.
     from hypothesis import settings
@@ -50,16 +61,7 @@ def update_references(request):
 @pytest.fixture(scope="session")
 def external_tracer(request):
     """The tracer given with --tracer-cmd, as a reference.external.Tracer (None: the built-in one)."""
-    cmd = request.config.getoption("--tracer-cmd")
-    if not cmd:
-        return None
-    from reference.external import Tracer, UsageError
-    o = request.config.getoption
-    try:
-        return Tracer(cmd, pattern=o("--tracer-pattern"), label=o("--tracer-label"), spp=o("--tracer-spp"),
-                      timeout=o("--tracer-timeout"))
-    except UsageError as exc:
-        raise pytest.UsageError(str(exc)) from None
+    return request.config._whitted_tracer
 
 
 @pytest.fixture(scope="session")

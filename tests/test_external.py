@@ -187,6 +187,8 @@ def test_bad_tracers_fail_their_scenes_and_the_report_is_still_written(tmp_path)
     (["--tracer-cmd", "prog {scene} {out}", "--label", "a b"], "--label"),
     (["--pattern", "centers"], "--tracer-cmd"),
     (["--tracer-cmd", "prog {scene} {out}", "--pattern", "halton"], "invalid choice"),
+    (["--tracer-cmd", "prog {scene} {out}", "--tracer-timeout", "-1"], "--tracer-timeout: must be positive"),
+    (["--tracer-cmd", "prog {scene} {out}", "--spp", "0"], "--spp: must be from 1"),
 ])
 def test_usage_errors_exit_2_with_one_line(args, message, tmp_path):
     r = subprocess.run([PY, "-m", "reports", "--out", str(tmp_path / "r"), *args], cwd=ROOT, capture_output=True,
@@ -224,3 +226,18 @@ def test_exact_references_at_other_spp_are_made_once_and_cached(tmp_path, monkey
     r = tracer.render(scene, spp=9)
     v = gate.evaluate(scene, gate.Candidate(r.image, 9), refs[0], mode="exact")
     assert v.passed and v.reference["spp"] == 9, v.message()
+
+
+def test_an_unwritable_junit_file_is_a_setup_error(tmp_path):
+    r, results = main_job(tmp_path, BUILTIN, "--pattern", "centers", "--junit-xml", "/proc/nowhere/j.xml",
+                          scenes_=[ROOT / "scenes/canonical/hard_shadow.toml"])
+    assert r.returncode == 2 and "/proc/nowhere/j.xml: cannot write" in r.stderr, r.stderr[-1000:]
+    assert "Traceback" not in r.stderr and results is not None  # the report itself was written
+
+
+def test_pytest_refuses_a_bad_tracer_declaration_with_one_line():
+    r = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_gate.py::test_gate",
+                        "--tracer-cmd", "prog {scene} {out} {bogus}"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 4 and "unknown placeholder {bogus}" in r.stderr + r.stdout
+    assert "Traceback" not in r.stderr
