@@ -15,12 +15,10 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from scenes import Scene
-from scenes.images import ImageError, read_exr, write_exr
+from scenes.images import ImageError, write_exr
 
-from . import conditioning, integrator, store
+from . import integrator, store
 
 CONDITIONING_VERSION = 1  # bump when reference/conditioning.py changes what it marks
 
@@ -60,8 +58,7 @@ def _make(scene: Scene, spp: int, entry: Path) -> None:
         r = render_whitted(scene, spp=spp, pattern="centers")
         cond, info = store.measure_conditioning(scene, r.image, spp)
         write_exr(tmp / "exact.exr", r.image, extra=r.aovs)
-        write_exr(tmp / "conditioning.exr", np.repeat(cond.ill[..., None].astype(np.float32), 3, -1),
-                  extra=cond.channels())
+        cond.write(tmp / "conditioning.exr")
         meta = {"scene_digest": scene.digest, "cache": True, **store._versions(),
                 "images": {"exact": {"spp": spp, "pattern": "centers", "seed": 0, "seconds": r.seconds,
                                      "aovs": list(r.aovs)},
@@ -81,8 +78,5 @@ def _read(scene: Scene, entry: Path) -> store.Reference:
     if not isinstance(meta, dict) or meta.get("scene_digest") != scene.digest:
         raise ValueError(f"{entry}: not this scene's reference")
     ref = store.Reference(key=store.scene_key(scene.path), meta=meta)
-    ref.exact = read_exr(entry / "exact.exr")
-    ref.aovs = {n: read_exr(entry / "exact.exr", n) for n in meta["images"]["exact"]["aovs"]}
-    ref.conditioning = conditioning.Conditioning.from_channels(
-        {n: read_exr(entry / "conditioning.exr", n) for n in conditioning.CHANNELS})
+    store.read_exact(ref, entry / "exact.exr", entry / "conditioning.exr")
     return ref

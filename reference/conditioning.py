@@ -56,6 +56,16 @@ class Conditioning:
     def from_channels(cls, ch: dict[str, np.ndarray]) -> "Conditioning":
         return cls(offset=ch["offset"] > 0.5, edge=ch["edge"] > 0.5, spread=ch["spread"])
 
+    def write(self, path) -> None:
+        """conditioning.exr: the mask as RGB (for viewers) and the CHANNELS."""
+        from scenes.images import write_exr
+        write_exr(path, np.repeat(self.ill[..., None].astype(np.float32), 3, -1), extra=self.channels())
+
+    @classmethod
+    def read(cls, path) -> "Conditioning":
+        from scenes.images import read_exr
+        return cls.from_channels({n: read_exr(path, n) for n in CHANNELS})
+
 
 def moved(base: np.ndarray, other: np.ndarray, atol: float, rtol: float) -> np.ndarray:
     """Pixels where ``other`` differs from ``base`` beyond the exact gate's tolerance (any channel)."""

@@ -156,11 +156,7 @@ def load(scene: Scene, kinds=KINDS) -> Reference:
     ref = Reference(key=st.key, meta=meta)
     d = folder(scene)
     if "exact" in kinds:
-        exact, cond = image_path(scene, meta, "exact"), image_path(scene, meta, "conditioning")
-        ref.exact = read_exr(exact)
-        ref.aovs = {n: read_exr(exact, n) for n in meta["images"]["exact"]["aovs"]}
-        ref.conditioning = conditioning.Conditioning.from_channels(
-            {n: read_exr(cond, n) for n in conditioning.CHANNELS})
+        read_exact(ref, image_path(scene, meta, "exact"), image_path(scene, meta, "conditioning"))
     if "converged" in kinds:
         conv = image_path(scene, meta, "converged")
         ref.converged = read_exr(conv)
@@ -168,6 +164,13 @@ def load(scene: Scene, kinds=KINDS) -> Reference:
         ref.converged_variance = np.stack([read_exr(conv, f"mvar_{c}") for c in "RGB"], axis=-1)
         ref.converged_spp = meta["images"]["converged"]["spp"]
     return ref
+
+
+def read_exact(ref: Reference, exact: Path, cond: Path) -> None:
+    """Fills in ``ref``'s exact image, its AOVs (named in ref.meta) and its conditioning mask."""
+    ref.exact = read_exr(exact)
+    ref.aovs = {n: read_exr(exact, n) for n in ref.meta["images"]["exact"]["aovs"]}
+    ref.conditioning = conditioning.Conditioning.read(cond)
 
 
 def _versions() -> dict:
@@ -230,12 +233,12 @@ def _write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def _store_image(d: Path, kind: str, image: np.ndarray, extra: dict) -> dict:
-    """Writes one image under a name made from its content; returns its record (file, sha256)."""
+def _store_image(d: Path, kind: str, write) -> dict:
+    """Writes one image (``write(path)``) under a name made from its content; returns its record."""
     fd, tmp = tempfile.mkstemp(suffix=".exr", dir=d, prefix=f".{kind}-")
     os.close(fd)
     try:
-        write_exr(tmp, image, extra=extra)
+        write(tmp)
         sha = _sha(Path(tmp))
         name = f"{kind}-{sha[:16]}.exr"
         os.replace(tmp, d / name)
@@ -250,18 +253,17 @@ def _render_set(scene: Scene, kinds, images: dict, d: Path, progress) -> None:
     if "exact" in kinds:
         r = render_whitted(scene)
         images["exact"] = {"spp": r.spp, "pattern": r.pattern, "seed": r.seed, "seconds": r.seconds,
-                           "aovs": list(r.aovs), **_store_image(d, "exact", r.image, r.aovs)}
+                           "aovs": list(r.aovs),
+                           **_store_image(d, "exact", lambda p: write_exr(p, r.image, extra=r.aovs))}
         t1 = time.perf_counter()
         cond, info = measure_conditioning(scene, r.image, r.spp)
         images["conditioning"] = {**info, "seconds": time.perf_counter() - t1,
-                                  **_store_image(d, "conditioning",
-                                                 np.repeat(cond.ill[..., None].astype(np.float32), 3, -1),
-                                                 cond.channels())}
+                                  **_store_image(d, "conditioning", cond.write)}
     if "converged" in kinds:
         mean, mean_var, var, info = render_converged(scene, progress=progress)
         extra = {f"var_{c}": var[..., i] for i, c in enumerate("RGB")}
         extra.update({f"mvar_{c}": mean_var[..., i] for i, c in enumerate("RGB")})
-        images["converged"] = {**info, **_store_image(d, "converged", mean, extra)}
+        images["converged"] = {**info, **_store_image(d, "converged", lambda p: write_exr(p, mean, extra=extra))}
 
 
 def update(scene: Scene, kinds=KINDS, progress=None) -> dict:

@@ -2,6 +2,7 @@
 gate's own ``evaluate``, and gather everything the report shows into one results record (JSON)."""
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import os
@@ -260,19 +261,15 @@ def _current(path: Path) -> dict | None:
     return data if path.stat().st_mtime > code else None
 
 
+@contextlib.contextmanager
 def _phase(name: str, phases: dict):
     """Times one phase of the main job and says on the console when it starts."""
-    import contextlib
-
-    @contextlib.contextmanager
-    def timed():
-        print(f"== {name} ==", file=sys.stderr, flush=True)
-        t = time.perf_counter()
-        try:
-            yield
-        finally:
-            phases[name] = time.perf_counter() - t
-    return timed()
+    print(f"== {name} ==", file=sys.stderr, flush=True)
+    t = time.perf_counter()
+    try:
+        yield
+    finally:
+        phases[name] = time.perf_counter() - t
 
 
 def run(paths: list[Path], opts: Options) -> dict:
@@ -309,7 +306,6 @@ def run(paths: list[Path], opts: Options) -> dict:
     if stability is not None:
         results["stability"] = {**stability, "source": "make stability"}
     elif opts.sweeps and opts.tracer is None:
-        import contextlib
         with _phase("stability sweeps and stress scenes", phases), contextlib.redirect_stdout(sys.stderr):
             results["stability"] = {**stability_run(), "source": "this run"}
     results["bench"] = results["speed"]["data"] if results["speed"] else None
