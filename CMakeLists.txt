@@ -23,14 +23,24 @@ find_package(Threads REQUIRED)
 nanobind_add_module(_core NB_STATIC
   tracer/src/bindings.cpp
   tracer/src/render.cpp
+  tracer/src/explain.cpp
   tracer/src/bvh.cpp
   tracer/src/packet.cpp)
 target_link_libraries(_core PRIVATE Threads::Threads)
+# The ray-tree recorder behind tracer.ray_tree (explain) is a separate instantiation of the render's code,
+# in explain.cpp alone: the render's own translation unit (render.cpp) is the same either way. OFF builds
+# the core without it, for reports/bench.py to show that the render does not pay for it.
+option(TRACER_RECORDER "Compile the ray-tree recorder (explain)" ON)
+if(TRACER_RECORDER)
+  set_source_files_properties(tracer/src/explain.cpp PROPERTIES COMPILE_DEFINITIONS WT_RECORDER=1)
+else()
+  set_source_files_properties(tracer/src/explain.cpp PROPERTIES COMPILE_DEFINITIONS WT_RECORDER=0)
+endif()
 # No -ffast-math: the core relies on IEEE NaN/Inf semantics to keep them out of the image.
 # -fno-math-errno lets sqrt vectorise in the packet loops; IEEE semantics are otherwise kept.
 target_compile_options(_core PRIVATE -O3 -fno-math-errno -Wall -Wextra)
 # GCC 12 warns inside its own AVX-512 intrinsic headers (a false positive on _mm512 min/max).
-set_source_files_properties(tracer/src/packet.cpp tracer/src/render.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized;-Wno-uninitialized")
+set_source_files_properties(tracer/src/packet.cpp tracer/src/render.cpp tracer/src/explain.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized;-Wno-uninitialized")
 if(TRACER_NATIVE)
   # Zen 4 and other AVX-512 chips: 512-bit vectors hold a whole packet of 8 doubles.
   target_compile_options(_core PRIVATE -march=native -mprefer-vector-width=512)

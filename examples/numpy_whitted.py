@@ -3,7 +3,9 @@
 
 It was written from ``scenes/SPEC.md`` alone, not from the C++ core, and it reads the JSON export
 (``python -m scenes export SCENE --json scene.json``), so it needs no TOML, PLY or OBJ parser and does not
-import this project. It writes a linear RGB EXR (OpenEXR's Python package).
+import this project. It writes a linear RGB EXR (OpenEXR's Python package), with the image's three
+components as layers (direct.R/G/B, reflection.R/G/B, refraction.R/G/B: SPEC.md, "Image components"), so
+that the gate can say which effect's light is wrong; --no-components leaves them out.
 
     python examples/numpy_whitted.py scene.json out.exr --spp 4 --pattern centers
     python examples/numpy_whitted.py scene.json out.exr --spp 16 --pattern jittered --seed 3
@@ -259,20 +261,21 @@ def render(data, spp, pattern, seed):
     d = normalize(f[None] + sx[:, None] * r[None] + sy[:, None] * up[None])
     o = np.broadcast_to(np.array(cam["eye"]), d.shape).copy()
     n_samples = len(d)
-    radiance = np.zeros((n_samples, 3))
+    # Per component (0 direct, 1 via reflection, 2 via refraction: the first specular event of the path).
+    radiance = np.zeros((3, n_samples, 3))
     background, ambient = np.array(st["background"]), np.array(st["ambient"])
 
-    # A wavefront: origins, directions, weights, and the sample each ray adds to.
-    wave = (o, d, np.ones((n_samples, 3)), np.arange(n_samples))
+    # A wavefront: origins, directions, weights, the sample each ray adds to, and its component.
+    wave = (o, d, np.ones((n_samples, 3)), np.arange(n_samples), np.zeros(n_samples, int))
     for depth in range(st["max_depth"] + 1):
-        o, d, w, sample = wave
+        o, d, w, sample, comp = wave
         if len(o) == 0:
             break
         t, shape, n = scene.intersect(o, d)
         miss = shape < 0
-        np.add.at(radiance, sample[miss], w[miss] * background)
+        np.add.at(radiance, (comp[miss], sample[miss]), w[miss] * background)
         hit = ~miss
-        o, d, w, sample, t, shape, n = o[hit], d[hit], w[hit], sample[hit], t[hit], shape[hit], n[hit]
+        o, d, w, sample, t, shape, n, comp = o[hit], d[hit], w[hit], sample[hit], t[hit], shape[hit], n[hit], comp[hit]
         p = o + d * t[:, None]
         cos_d = dot(d, n)
         front = cos_d < 0
@@ -282,12 +285,13 @@ def render(data, spp, pattern, seed):
         if diffuse.any():
             Ld = direct_light(scene, p[diffuse], nf[diffuse], albedo_at(scene, shape[diffuse], p[diffuse]),
                               w[diffuse], data["lights"], ambient)
-            np.add.at(radiance, sample[diffuse], Ld)
+            np.add.at(radiance, (comp[diffuse], sample[diffuse]), Ld)
         if depth == st["max_depth"]:
             break  # a mirror or glass hit at the depth limit is black
         eps = (EPS * np.maximum(1.0, np.abs(p).max(1)))[:, None]
         spec = ~diffuse
         p, d, nf, w, sample, shape, front = p[spec], d[spec], nf[spec], w[spec], sample[spec], shape[spec], front[spec]
+        comp = comp[spec]
         kind = kind[spec]
         refl_d = normalize(d - 2 * dot(d, nf)[:, None] * nf)
         if "reflect_off_axis" in FAULT:  # the mirror direction tilted by about 3 degrees
@@ -319,17 +323,26 @@ def render(data, spp, pattern, seed):
         refl = refl_w.max(1) >= MIN_WEIGHT
         refr = refr & (refr_w.max(1) >= MIN_WEIGHT)
         spec_eps = eps[spec]
+        comp_r = comp if depth > 0 else np.full(len(comp), 1)
+        comp_t = comp if depth > 0 else np.full(len(comp), 2)
         wave = (np.concatenate([(p + nf * spec_eps)[refl], (p - nf * spec_eps)[refr]]),
                 np.concatenate([refl_d[refl], refr_d[refr]]),
                 np.concatenate([refl_w[refl], refr_w[refr]]),
-                np.concatenate([sample[refl], sample[refr]]))
-    return radiance.reshape(H, W, spp, 3).mean(axis=2).astype(np.float32)
+                np.concatenate([sample[refl], sample[refr]]),
+                np.concatenate([comp_r[refl], comp_t[refr]]))
+    comps = radiance.reshape(3, H, W, spp, 3).mean(axis=3).astype(np.float32)
+    image = radiance.sum(0).reshape(H, W, spp, 3).mean(axis=2).astype(np.float32)
+    return image, dict(zip(("direct", "reflection", "refraction"), comps))
 
 
-def write_exr(path, image):
+def write_exr(path, image, components=None):
     import OpenEXR
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    with OpenEXR.File(header, {"RGB": np.ascontiguousarray(image, dtype=np.float32)}) as f:
+    channels = {"RGB": np.ascontiguousarray(image, dtype=np.float32)}
+    for name, c in (components or {}).items():  # layers: direct.R, direct.G, direct.B, ...
+        for i, ch in enumerate("RGB"):
+            channels[f"{name}.{ch}"] = np.ascontiguousarray(c[..., i], dtype=np.float32)
+    with OpenEXR.File(header, channels) as f:
         f.write(path)
 
 
@@ -340,14 +353,15 @@ def main(argv=None) -> int:
     ap.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's)")
     ap.add_argument("--pattern", choices=("centers", "jittered"), default=None)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-components", action="store_true", help="write the RGB image only")
     ap.add_argument("--fault", action="append", choices=FAULTS, default=[], help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     FAULT.update(args.fault)
     with open(args.scene) as fh:
         data = json.load(fh)
     spp = args.spp or data["render"]["spp"]
-    image = render(data, spp, args.pattern or data["render"]["pattern"], args.seed)
-    write_exr(args.out, image)
+    image, components = render(data, spp, args.pattern or data["render"]["pattern"], args.seed)
+    write_exr(args.out, image, None if args.no_components else components)
     return 0
 
 

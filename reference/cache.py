@@ -16,11 +16,11 @@ import tempfile
 from pathlib import Path
 
 from scenes import Scene
-from scenes.images import ImageError, write_exr
+from scenes.images import ImageError
 
 from . import integrator, store
 
-CONDITIONING_VERSION = 1  # bump when reference/conditioning.py changes what it marks
+CONDITIONING_VERSION = 3  # bump when reference/conditioning.py changes what it marks
 
 
 def cache_root() -> Path:
@@ -56,12 +56,12 @@ def _make(scene: Scene, spp: int, entry: Path) -> None:
     tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=entry.parent))
     try:
         r = render_whitted(scene, spp=spp, pattern="centers")
-        cond, info = store.measure_conditioning(scene, r.image, spp)
-        write_exr(tmp / "exact.exr", r.image, extra=r.aovs)
+        cond, info = store.measure_conditioning(scene, r.image, spp, r.components)
+        store.write_exact(tmp / "exact.exr", r)
         cond.write(tmp / "conditioning.exr")
         meta = {"scene_digest": scene.digest, "cache": True, **store._versions(),
                 "images": {"exact": {"spp": spp, "pattern": "centers", "seed": 0, "seconds": r.seconds,
-                                     "aovs": list(r.aovs)},
+                                     "aovs": list(r.aovs), "components": list(r.components)},
                            "conditioning": info}}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2))
         try:

@@ -18,6 +18,11 @@ cause:
 - ``edge``: every sample point moved by +-1/1024 pixel in x and in y (about 100 x Mitsuba's float32
   raster error, which is 1e-5 pixel, and far below any real fault's displacement).
 
+A pixel is also ill-conditioned when one of its components (the radiance split by the first specular
+event, reference.integrator.COMPONENTS) moves, even if their sum does not: the gate compares each one. A
+component is judged in the units of its pixel (atol + rtol x |pixel|, the image's own tolerance), as the
+gate judges it.
+
 The mask is stored beside the exact reference (``conditioning.exr``: channels ``offset`` and ``edge``, 0 or
 1, and ``spread``, the largest deviation seen) and the gate demands agreement everywhere else.
 """
@@ -67,25 +72,38 @@ class Conditioning:
         return cls.from_channels({n: read_exr(path, n) for n in CHANNELS})
 
 
-def moved(base: np.ndarray, other: np.ndarray, atol: float, rtol: float) -> np.ndarray:
-    """Pixels where ``other`` differs from ``base`` beyond the exact gate's tolerance (any channel)."""
-    return (np.abs(other.astype(np.float64) - base) > atol + rtol * np.abs(base)).any(axis=-1)
+def moved(base: np.ndarray, other: np.ndarray, atol: float, rtol: float, scale: np.ndarray | None = None) -> np.ndarray:
+    """Pixels where ``other`` differs from ``base`` beyond the exact gate's tolerance (any channel), relative
+    to ``scale`` (the pixel's value, for a component) or to ``base`` itself."""
+    ref = base if scale is None else scale
+    return (np.abs(other.astype(np.float64) - base) > atol + rtol * np.abs(ref)).any(axis=-1)
 
 
-def measure(scene, base: np.ndarray, *, spp: int, atol: float, rtol: float, render=None) -> Conditioning:
-    """The conditioning mask of ``base`` (the exact reference of ``scene`` at ``spp`` centres)."""
+def measure(scene, base: np.ndarray, *, spp: int, atol: float, rtol: float, render=None,
+            components: dict | None = None) -> Conditioning:
+    """The conditioning mask of ``base`` (the exact reference of ``scene`` at ``spp`` centres) and of its
+    ``components`` when given."""
     if render is None:
         from .render import render_whitted as render
     h, w = base.shape[:2]
     offset, edge = np.zeros((h, w), bool), np.zeros((h, w), bool)
     spread = np.zeros((h, w), np.float64)
+
+    def deviation(r):
+        m = moved(base, r.image, atol, rtol)
+        dev = np.abs(r.image.astype(np.float64) - base).max(-1)
+        for c, b in (components or {}).items():
+            m |= moved(b, r.components[c], atol, rtol, scale=base)
+            dev = np.maximum(dev, np.abs(r.components[c].astype(np.float64) - b).max(-1))
+        return m, dev
+
     for k in OFFSET_SCALES:
-        img = render(scene, spp=spp, pattern="centers", offset_scale=k).image
-        offset |= moved(base, img, atol, rtol)
-        spread = np.maximum(spread, np.abs(img.astype(np.float64) - base).max(-1))
+        m, dev = deviation(render(scene, spp=spp, pattern="centers", offset_scale=k))
+        offset |= m
+        spread = np.maximum(spread, dev)
     for k in SHIFT_OFFSET_SCALES:
         for s in SHIFTS:
-            img = render(scene, spp=spp, pattern="centers", shift=s, offset_scale=k).image
-            edge |= moved(base, img, atol, rtol)
-            spread = np.maximum(spread, np.abs(img.astype(np.float64) - base).max(-1))
+            m, dev = deviation(render(scene, spp=spp, pattern="centers", shift=s, offset_scale=k))
+            edge |= m
+            spread = np.maximum(spread, dev)
     return Conditioning(offset=offset, edge=edge, spread=spread.astype(np.float32))

@@ -10,9 +10,13 @@ Placeholders in the template: ``{scene}`` (the TOML file), ``{scene_json}`` (the
 filled in, meshes inline), ``{out}`` (the linear RGB EXR to write), ``{spp}``, ``{seed}``, ``{pattern}``,
 ``{width}``, ``{height}``. Values are shell-quoted; the command runs through the shell.
 
+The EXR may also hold the image's components (SPEC.md, "Image components") as layers ``direct.R/G/B``,
+``reflection.R/G/B`` and ``refraction.R/G/B``; the gate then compares each one with the reference's.
+
 Every way a tracer can fail becomes one ``TracerError`` line: the command is missing or exits non-zero (with
 the tail of its stderr), times out, writes nothing, writes a PNG or another non-EXR file, a wrong resolution,
-wrong channels, or NaN/Inf pixels.
+wrong channels, NaN/Inf or negative pixels (in the image or a component), or a component layer without all
+of R, G and B.
 """
 from __future__ import annotations
 
@@ -31,6 +35,7 @@ PLACEHOLDERS = ("scene", "scene_json", "out", "spp", "seed", "pattern", "width",
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 PNG_MAGIC = b"\x89PNG"
 DEFAULT_TIMEOUT = 600.0
+COMPONENTS = ("direct", "reflection", "refraction")  # the optional layers (reference.gate.COMPONENTS)
 
 
 class TracerError(RuntimeError):
@@ -92,6 +97,12 @@ class Tracer:
 
     def render(self, scene, folder: Path, *, spp: int, seed: int = 0) -> tuple[np.ndarray, float]:
         """Runs the command for ``scene`` in ``folder``; returns the validated image and the seconds taken."""
+        img, _, seconds = self.run(scene, folder, spp=spp, seed=seed)
+        return img, seconds
+
+    def run(self, scene, folder: Path, *, spp: int, seed: int = 0) -> tuple[np.ndarray, dict | None, float]:
+        """Runs the command; returns the validated image, its components (None when it wrote none) and the
+        seconds taken."""
         import time
 
         from scenes.export import write_json
@@ -119,7 +130,7 @@ class Tracer:
             tail = " | ".join(line for line in err.strip().splitlines()[-3:]) or "no stderr"
             what = "not found" if proc.returncode == 127 else f"exited {proc.returncode}"
             raise TracerError(f"command {what}: {tail[-400:]}")
-        return read_image(out, scene), seconds
+        return read_image(out, scene), read_components(out, scene), seconds
 
 
 def read_image(path: Path, scene) -> np.ndarray:
@@ -150,6 +161,35 @@ def read_image(path: Path, scene) -> np.ndarray:
     if (img < 0).any():
         raise TracerError(f"{path.name} has {int((img < 0).any(-1).sum())} pixels of negative radiance")
     return img
+
+
+def read_components(path: Path, scene) -> dict | None:
+    """The optional component layers of a tracer's EXR (already checked by read_image), each checked."""
+    from scenes.images import ImageError, exr_channel_names, read_exr
+    names = exr_channel_names(path)
+    out = {}
+    for c in COMPONENTS:
+        have = [ch for ch in "RGB" if f"{c}.{ch}" in names]
+        if not have:
+            continue
+        if len(have) < 3:
+            raise TracerError(f"{path.name}: component layer {c!r} has only {', '.join(c + '.' + h for h in have)}; "
+                              "write R, G and B")
+        try:
+            a = read_exr(path, c)
+        except ImageError as exc:
+            raise TracerError(str(exc).replace(str(path), path.name)) from None
+        nan, inf = int(np.isnan(a).any(-1).sum()), int(np.isinf(a).any(-1).sum())
+        if nan or inf:
+            raise TracerError(f"{path.name}: component {c!r} has {nan} NaN and {inf} infinite pixels")
+        if (a < 0).any():
+            raise TracerError(f"{path.name}: component {c!r} has {int((a < 0).any(-1).sum())} pixels of negative "
+                              "radiance")
+        out[c] = a
+    unknown = sorted({n.split(".")[0] for n in names if "." in n} - set(COMPONENTS))
+    if unknown and not out:
+        return None  # other layers (a renderer's own AOVs) are not ours to judge
+    return out or None
 
 
 def diagnose(image: np.ndarray, reference: np.ndarray) -> str | None:

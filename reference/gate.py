@@ -9,7 +9,10 @@
   image and per region, plus a per-region bias test on the mean.
 
 Every check is computed per effect region (``reference.regions``, from the reference's AOVs), so a
-failure reads "refraction: relative_mse 0.03 > 0.0002".
+failure reads "refraction: relative_mse 0.03 > 0.0002"; and, where the candidate brings them, per image
+component (the radiance split by the first specular event of each path: direct, via reflection, via
+refraction), so that it also reads "refraction component: relative_mse 0.03 > 1e-06": the effect whose
+light is wrong, where a region (glass pixels are both reflection and refraction) cannot say.
 """
 from __future__ import annotations
 
@@ -29,6 +32,13 @@ from .store import Reference
 GATE_FILE = Path(__file__).resolve().parent / "gate.toml"
 REPORTED = ("mae", "rmse", "relative_mse", "psnr", "ssim", "flip", "max_error", "p99_error", "fraction_over")
 DIFF_SCALE = 16  # difference maps show |test - reference| x 16, as Blender's render report does
+COMPONENTS = ("direct", "reflection", "refraction")  # tracer.COMPONENTS, reference.integrator.COMPONENTS
+COMPONENT_METRICS = ("mae", "rmse", "relative_mse", "max_error")
+
+
+def component_region(name: str) -> str:
+    """How a component's checks are named: 'refraction component'."""
+    return f"{name} component"
 
 
 @dataclass
@@ -43,6 +53,10 @@ class Candidate:
     seconds: float | None = None
     rays_per_second: float | None = None
     label: str = "tracer"
+    # The image's components (COMPONENTS -> H x W x 3, adding up to the image) and the variance of each
+    # one's mean, when the tracer gives them; None otherwise (the component checks are then skipped).
+    components: dict | None = None
+    component_variance: dict | None = None
 
 
 @dataclass
@@ -53,6 +67,11 @@ class Check:
     threshold: float
     op: str  # "<=" or ">="
     passed: bool
+
+    @property
+    def component(self) -> str | None:
+        """The image component this check is about ('refraction'), or None for a region's check."""
+        return self.region[:-len(" component")] if self.region.endswith(" component") else None
 
     def __str__(self) -> str:
         rel = ">" if self.op == "<=" else "<"
@@ -69,6 +88,8 @@ class Verdict:
     regions: dict[str, dict]  # name -> {"pixels": n, "metrics": {...}}
     summary: dict
     artifacts: dict[str, str] = field(default_factory=dict)
+    components: dict[str, dict] = field(default_factory=dict)  # name -> {"metrics": {...}} where compared
+    worst_pixels: dict[str, list] = field(default_factory=dict)  # failing check's region -> [[x, y], ...]
     candidate: dict = field(default_factory=dict)
     reference: dict = field(default_factory=dict)
 
@@ -83,11 +104,16 @@ class Verdict:
             if c.threshold == 0:
                 return c.value
             return c.value / c.threshold if c.op == "<=" else (c.threshold / max(c.value, 1e-12))
-        pool = self.failures or self.checks
+        # A failing component names the effect whose light is wrong, which a region cannot (glass pixels are
+        # in both the reflection and the refraction region): it leads when there is one.
+        pool = [c for c in self.failures if c.component] or self.failures or self.checks
         return max(pool, key=margin) if pool else None
 
     def message(self) -> str:
         lines = [f"{self.scene} ({self.mode}): {'passed' if self.passed else 'FAILED'}"]
+        wrong = sorted({c.component for c in self.failures if c.component})
+        if wrong:
+            lines.append(f"  light that is wrong: {', '.join(wrong)} component{'s' if len(wrong) > 1 else ''}")
         lines += [f"  {c}" for c in (self.failures or [])]
         if self.artifacts:
             lines.append("  artifacts: " + ", ".join(f"{k}={v}" for k, v in sorted(self.artifacts.items())
@@ -262,6 +288,24 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
                                     pf >= lim("min_pass_fraction")))
             checks.append(Check(name, "bias_p", b.p, bias_alpha, ">=", b.p >= bias_alpha))
 
+    comp_fail: dict = {}
+    components = _component_checks(scene, candidate, reference, mode, t, checks, summary,
+                                   ill if mode == "exact" else None, n_gated=None if mode == "exact" else len(gated) + 1,
+                                   fail_maps=comp_fail)
+    # For each failing check, the pixels that fail it worst (largest error first): what explain is run on.
+    err = np.abs(img.astype(np.float64) - ref_img).max(-1)
+    worst_pixels: dict[str, list] = {}
+    for c in checks:
+        if c.passed or c.region in worst_pixels:
+            continue
+        if c.component is not None and c.component in comp_fail:
+            fm, e = comp_fail[c.component]
+        elif c.region in masks:
+            fm, e = fail_map & masks[c.region], err
+        else:
+            continue
+        worst_pixels[c.region] = top_pixels(fm, e, WORST_PIXELS)
+
     # Shadow agreement when the candidate brings its own masks.
     if candidate.aovs is not None and "occluded" in candidate.aovs:
         for name, key in (("shadow", "occluded"), ("reflection", "reflection"), ("refraction", "refraction")):
@@ -270,10 +314,11 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
 
     passed = all(c.passed for c in checks)
     verdict = Verdict(scene=scene.name, mode=mode, passed=passed, checks=checks, regions=region_data,
-                      summary=summary,
+                      summary=summary, components=components, worst_pixels=worst_pixels,
                       candidate={"label": candidate.label, "spp": candidate.spp, "pattern": candidate.pattern,
                                  "seconds": candidate.seconds, "rays_per_second": candidate.rays_per_second,
-                                 "has_variance": candidate.variance is not None},
+                                 "has_variance": candidate.variance is not None,
+                                 "has_components": candidate.components is not None},
                       reference={"key": reference.key, **{k: reference.meta.get(k) for k in
                                  ("mitsuba", "drjit", "variant", "created", "scene_digest")},
                                  "spp": reference.meta["images"]["exact" if mode == "exact" else "converged"]["spp"]})
@@ -281,7 +326,130 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         verdict.artifacts = write_artifacts(Path(artifacts_dir), img, ref_img, fail_map, flip_map, masks,
                                             reference.conditioning if mode == "exact" else None,
                                             bad if mode == "exact" else None)
+        verdict.artifacts.update(write_component_artifacts(Path(artifacts_dir), candidate, reference, mode))
     return verdict
+
+
+WORST_PIXELS = 4  # per failing check: the handful the report explains
+
+
+def top_pixels(fail: np.ndarray, error: np.ndarray, n: int) -> list[list[int]]:
+    """The n failing pixels of largest error, as [x, y], worst first (ties: row-major order)."""
+    ys, xs = np.nonzero(fail)
+    if ys.size == 0:
+        return []
+    order = np.lexsort((np.arange(ys.size), -error[ys, xs]))[:n]
+    return [[int(xs[i]), int(ys[i])] for i in order]
+
+
+def _reference_components(reference: Reference, mode: str) -> dict:
+    return reference.components if mode == "exact" else reference.converged_components
+
+
+def check_components(candidate: Candidate, scene_name: str) -> None:
+    """A candidate's components must be the known names, of the image's shape, finite and non-negative."""
+    if candidate.components is None:
+        return
+    for name, a in candidate.components.items():
+        if name not in COMPONENTS:
+            raise M.MetricInputError(f"{scene_name} {candidate.label}: unknown component {name!r} "
+                                     f"(components are {', '.join(COMPONENTS)})")
+        if np.shape(a) != candidate.image.shape:
+            raise M.MetricInputError(f"{scene_name} {candidate.label} {name} component has shape {np.shape(a)}, "
+                                     f"the image {candidate.image.shape}")
+        if not np.isfinite(a).all():
+            raise M.MetricInputError(f"{scene_name} {candidate.label} {name} component has "
+                                     f"{int((~np.isfinite(a)).any(-1).sum())} non-finite pixels")
+
+
+def _component_checks(scene, candidate: Candidate, reference: Reference, mode: str, t: dict, checks: list,
+                      summary: dict, ill, n_gated, fail_maps: dict) -> dict:
+    """Each component the candidate gives against the reference's, with the image's rules: exact mode
+    demands agreement on every well-conditioned pixel; statistical mode a per-pixel test and a bias test.
+    The components must also add up to the image."""
+    refc = _reference_components(reference, mode)
+    if candidate.components is None or not refc:
+        return {}
+    check_components(candidate, scene.name)
+    img = candidate.image.astype(np.float64)
+    total = sum(np.asarray(candidate.components.get(c, 0.0), np.float64) for c in COMPONENTS)
+    if set(candidate.components) == set(COMPONENTS):
+        # float32 components of a float32 image: they add up to a few ulps, far inside the exact tolerance
+        off = (np.abs(total - img) > 1e-4 + 1e-3 * np.abs(img)).any(-1)
+        frac = float(off.mean())
+        checks.append(Check("image", "component_sum_mismatch_fraction", frac, 0.0, "<=", frac <= 0.0))
+    out: dict = {}
+    names = [c for c in COMPONENTS if c in candidate.components and c in refc]
+    alpha_bias = S.sidak(t["bias_alpha"], n_gated + len(names)) if mode == "statistical" else None
+    for c in names:
+        cand, ref = np.asarray(candidate.components[c], np.float32), refc[c]
+        if not (ref.any() or cand.any()):  # nothing of it on either side (no glass in a scene: no refraction)
+            continue
+        # A component is measured where it has light (on either side): elsewhere it is black on both.
+        support = (ref > 0).any(-1) | (cand > 0).any(-1)
+        metrics = {m: M.ALL[m](ref, cand, mask=support) for m in COMPONENT_METRICS}
+        metrics["pixels"] = int(support.sum())
+        region = component_region(c)
+        err = np.abs(cand.astype(np.float64) - ref).max(-1)
+        if mode == "exact":
+            # In the units of its pixel: the image's own tolerance (atol + rtol x |pixel|). Against the
+            # component's own value a pixel on the edge of the image's tolerance would fail here and not
+            # there (glass_sphere (125, 48) at 16 centres: refraction off by 1.18e-4, 1.17e-4 allowed by its own
+            # value, 1.26e-4 by its pixel's; the conditioning probes move it by 1.17e-4).
+            bad = (np.abs(cand.astype(np.float64) - ref) > t["atol"] + t["rtol"] * np.abs(reference.exact)).any(-1)
+            well_bad = bad & ~ill
+            inner = support & ~ill
+            frac = float(well_bad[inner].mean()) if inner.any() else 0.0
+            rel = M.relative_mse(ref, cand, mask=inner) if inner.any() else 0.0
+            metrics.update(mismatch_fraction=frac, mismatched_well_conditioned=int(well_bad.sum()),
+                           relative_mse_inner=rel)
+            fail_maps[c] = (well_bad, err)
+            checks.append(Check(region, "mismatch_fraction", frac, t["max_mismatch_fraction"], "<=",
+                                frac <= t["max_mismatch_fraction"]))
+            checks.append(Check(region, "relative_mse", rel, t["region_relative_mse"], "<=",
+                                rel <= t["region_relative_mse"]))
+        else:
+            floor_var = reference.component_sample_variance[c] / max(1, candidate.spp)
+            ref_var = reference.converged_component_variance[c]
+            cv = (candidate.component_variance or {}).get(c) if candidate.variance is not None else None
+            if cv is not None:
+                cand_var = np.maximum(cv, floor_var)
+                pt = S.pixel_test(cand, cand_var, candidate.spp, ref, ref_var,
+                                  reference.meta["images"]["converged"]["passes"], alpha=t["alpha"])
+            else:
+                cand_var = floor_var
+                pt = S.pixel_test(cand, None, candidate.spp, ref, floor_var + ref_var, reference.converged_spp,
+                                  alpha=t["alpha"])
+            fail_maps[c] = (~pt.passed, err)
+            b = S.region_bias(cand, cand_var, ref, ref_var, support)
+            pf = pt.pass_fraction(support)
+            metrics.update(pass_fraction=pf, bias=b.mean_difference, bias_z=b.z, bias_p=b.p)
+            if support.sum() >= t["min_region_pixels"]:
+                checks.append(Check(region, "pass_fraction", pf, t["min_pass_fraction"], ">=",
+                                    bool(pf >= t["min_pass_fraction"])))
+            checks.append(Check(region, "bias_p", b.p, alpha_bias, ">=", b.p >= alpha_bias))
+        out[c] = {"metrics": metrics}
+    summary["components"] = sorted(out)
+    return out
+
+
+def write_component_artifacts(folder: Path, candidate: Candidate, reference: Reference, mode: str) -> dict:
+    """Each compared component of both renderers and their difference (x16), as PNG, for the report."""
+    from scenes.images import srgb_encode, write_png
+    refc = _reference_components(reference, mode)
+    out = {}
+    if candidate.components is None or not refc:
+        return out
+    for c in COMPONENTS:
+        if c not in candidate.components or c not in refc:
+            continue
+        cand, ref = np.asarray(candidate.components[c], np.float32), refc[c]
+        for key, a in (("candidate", cand), ("reference", ref),
+                       ("diff", np.abs(cand.astype(np.float64) - ref).astype(np.float32) * DIFF_SCALE)):
+            p = folder / f"component_{c}_{key}.png"
+            write_png(p, srgb_encode(a))
+            out[f"component_{c}_{key}_png"] = str(p)
+    return out
 
 
 def _heat(x: np.ndarray) -> np.ndarray:

@@ -15,13 +15,16 @@ AOVs, per sample (the film averages them per pixel): ``refl`` and ``refr`` (a re
 was spawned with non-zero weight anywhere in the tree), ``diffuse`` (the camera ray's first hit is
 diffuse), ``shape`` and ``shape2`` (first-hit shape index + 1, 0 for a miss, and its square: a pixel whose
 samples hit different shapes has a non-zero variance), ``occ_K`` per light (at that first diffuse hit the
-light faces the surface but its shadow ray is blocked).
+light faces the surface but its shadow ray is blocked), and the image's components ``direct_R`` ..
+``refraction_B`` (COMPONENTS: the radiance split by the first specular event of each path, SPEC.md).
+
+The scalar walk can also record the ray tree of one camera ray (``record``), for explain.
 """
 from __future__ import annotations
 
 from .variant import mitsuba
 
-VERSION = 2  # bump when the integrator's output changes: stored references record it
+VERSION = 3  # bump when the integrator's output changes: stored references record it
 
 # Mitsuba's ray-start rule (mitsuba/core/math.h and render/interaction.h, 3.9.1): a secondary ray starts
 # (1 + max_i |p_i|) * RAY_EPSILON along the geometric normal, on the side it leaves by, and a shadow ray
@@ -34,6 +37,11 @@ SHADOW_EPSILON = 10 * RAY_EPSILON
 # MAX_SPECULAR_RAYS of them, counted in pre-order, reflection first.
 MIN_WEIGHT = 1e-4
 MAX_SPECULAR_RAYS = 65536
+# The image's components, as the tracer names them (tracer.COMPONENTS): 0 is the camera ray's own hit (or
+# the background it sees), 1 everything below its reflected ray (a mirror, or glass's F branch), 2 below its
+# refracted ray.
+COMPONENTS = ("direct", "reflection", "refraction")
+COMPONENT_AOVS = [f"{c}_{ch}" for c in COMPONENTS for ch in "RGB"]
 
 _classes: dict[str, type] = {}
 
@@ -41,6 +49,22 @@ _classes: dict[str, type] = {}
 def _define(mi, dr):
     def _not(x):  # ~ on a Python bool is an int; scalar variants get plain bools
         return ~x if dr.is_jit_v(mi.Float) else not x
+
+    def _v(x):
+        try:
+            return (float(x[0]), float(x[1]), float(x[2]))
+        except TypeError:
+            return (float(x),) * 3
+
+    def _node(parent, depth, kind, ray, thr, factor):
+        """A ray-tree node with tracer.ray_tree's fields (the scalar walk fills in the rest)."""
+        return {"parent": parent, "depth": depth, "kind": kind, "status": "missed", "light": -1, "shape": -1,
+                "entering": False, "no_reflect": None, "no_refract": None, "origin": _v(ray.o),
+                "direction": _v(ray.d), "tmax": float(ray.maxt), "t": 0.0, "point": (0.0, 0.0, 0.0),
+                "normal": (0.0, 0.0, 0.0), "cos": 0.0, "F": 0.0, "eta": 0.0,
+                "weight": _v(thr) if thr is not None else (1.0, 1.0, 1.0),
+                "factor": _v(factor) if factor is not None else (1.0, 1.0, 1.0),
+                "albedo": (0.0, 0.0, 0.0), "local": (0.0, 0.0, 0.0), "radiance": (0.0, 0.0, 0.0)}
 
     def split_flags(bsdf_flags):
         glass = mi.has_flag(bsdf_flags, mi.BSDFFlags.DeltaTransmission)
@@ -57,8 +81,10 @@ def _define(mi, dr):
             self.stack_size = 0
             self.shapes = []
             self.offset_scale = 1.0
+            self.shape_eta = []
 
-        def configure(self, *, max_depth, background, ambient, n_lights, has_glass, shapes, offset_scale=1.0):
+        def configure(self, *, max_depth, background, ambient, n_lights, has_glass, shapes, offset_scale=1.0,
+                      shape_eta=()):
             self.max_depth = int(max_depth)
             self.background = mi.ScalarColor3f(*background)
             self.ambient = mi.ScalarColor3f(*ambient)
@@ -67,10 +93,12 @@ def _define(mi, dr):
             self.stack_size = self.max_depth if has_glass else 0
             self.shapes = list(shapes)
             self.offset_scale = float(offset_scale)
+            self.shape_eta = list(shape_eta)
             return self
 
         def aov_names(self):
-            return ["refl", "refr", "diffuse", "shape", "shape2"] + [f"occ_{k}" for k in range(self.n_lights)]
+            return (["refl", "refr", "diffuse", "shape", "shape2"] + [f"occ_{k}" for k in range(self.n_lights)]
+                    + COMPONENT_AOVS)
 
         def to_string(self):
             return f"Whitted[max_depth={self.max_depth}]"
@@ -103,8 +131,9 @@ def _define(mi, dr):
                 idx = dr.select(active & (si.shape == mi.ShapePtr(shape)), k + 1.0, idx)
             return idx
 
-        def _direct(self, scene, si, bsdf, active):
-            """Ambient plus every emitter through its shadow ray; also each light's occlusion flag."""
+        def _direct(self, scene, si, bsdf, active, rec=None, parent=-1, depth=0, thr=None):
+            """Ambient plus every emitter through its shadow ray; also each light's occlusion flag. With
+            ``rec`` (scalar only), each shadow ray is recorded as a node."""
             ctx = mi.BSDFContext()
             L = dr.select(active, mi.Spectrum(self.ambient) * bsdf.eval_diffuse_reflectance(si, active),
                           mi.Spectrum(0.0))
@@ -113,10 +142,22 @@ def _define(mi, dr):
                 ds, w = em.sample_direction(si, mi.Point2f(0.5), active)
                 wo = si.to_local(ds.d)
                 facing = active & (wo.z * si.wi.z > 0) & (ds.pdf > 0)
-                blocked = scene.ray_test(self._spawn_to(si, ds.p), facing)
+                ray = self._spawn_to(si, ds.p)
+                blocked = scene.ray_test(ray, facing)
                 lit = facing & _not(blocked)
-                L += dr.select(lit, w * bsdf.eval(ctx, si, wo, lit), mi.Spectrum(0.0))
+                Le = dr.select(lit, w * bsdf.eval(ctx, si, wo, lit), mi.Spectrum(0.0))
+                L += Le
                 occluded.append(facing & blocked)
+                if rec is not None:
+                    n = _node(parent, depth + 1, "shadow", ray, thr, None)
+                    n.update(light=int(em.id().rsplit("_", 1)[1]), cos=float(wo.z if si.wi.z > 0 else -wo.z),
+                             local=_v(Le), radiance=_v(Le),
+                             status="behind" if not facing else ("occluded" if blocked else "lit"))
+                    if blocked:
+                        b = scene.ray_intersect(ray)
+                        if b.is_valid():
+                            n.update(shape=self._index_of(b.shape), t=float(b.t), point=_v(b.p))
+                    rec.append(n)
             return L, occluded
 
         # ---- vectorised: one loop over the ray tree ----------------------------------------------
@@ -130,12 +171,14 @@ def _define(mi, dr):
                      [mi.Point3f(0.0) for _ in range(D)], [mi.Vector3f(0.0) for _ in range(D)],
                      [mi.Spectrum(0.0) for _ in range(D)], [mi.UInt32(0) for _ in range(D)],
                      mi.Bool(False), mi.Bool(False), mi.Bool(False), mi.Float(0.0),
-                     [mi.Bool(False) for _ in range(K)])
+                     [mi.Bool(False) for _ in range(K)],
+                     mi.UInt32(0), [mi.UInt32(0) for _ in range(D)], [mi.Spectrum(0.0) for _ in range(3)])
 
             def cond(o, d, thr, depth, alive, L, sp, *rest):
                 return alive | (sp > 0)
 
-            def body(o, d, thr, depth, alive, L, sp, spent, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0):
+            def body(o, d, thr, depth, alive, L, sp, spent, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0,
+                     comp, scomp, C):
                 pop = ~alive & (sp > 0)
                 for k in range(D):
                     sel = pop & (sp == k + 1)
@@ -143,13 +186,15 @@ def _define(mi, dr):
                     d = dr.select(sel, sd[k], d)
                     thr = dr.select(sel, sw[k], thr)
                     depth = dr.select(sel, sdepth[k], depth)
+                    comp = dr.select(sel, scomp[k], comp)
                 sp = dr.select(pop, sp - 1, sp)
                 alive = alive | pop
 
                 r = mi.Ray3f(o, d)
                 si = scene.ray_intersect(r, alive)
                 hit = alive & si.is_valid()
-                L += dr.select(alive & ~si.is_valid(), thr * self.background, zero)
+                Lb = dr.select(alive & ~si.is_valid(), thr * self.background, zero)
+                L += Lb
                 bsdf = si.bsdf(r)
                 glass, delta = split_flags(bsdf.flags())
                 diffuse = hit & ~delta
@@ -159,6 +204,7 @@ def _define(mi, dr):
 
                 Ld, occluded = self._direct(scene, si, bsdf, diffuse)
                 L += thr * Ld
+                C = [C[c] + dr.select(comp == c, Lb + thr * Ld, zero) for c in range(3)]
                 occ0 = [occ0[k] | (occluded[k] & first) for k in range(K)]
 
                 spec = hit & delta & (depth < self.max_depth)  # at the limit a specular hit is black
@@ -184,6 +230,7 @@ def _define(mi, dr):
                         sd[k] = dr.select(sel, rt.d, sd[k])
                         sw[k] = dr.select(sel, thr * w_t, sw[k])
                         sdepth[k] = dr.select(sel, depth + 1, sdepth[k])
+                        scomp[k] = dr.select(sel, dr.select(depth == 0, mi.UInt32(2), comp), scomp[k])
                     sp = dr.select(push, sp + 1, sp)
                 refr = refr | push
 
@@ -193,34 +240,66 @@ def _define(mi, dr):
                 o = dr.select(cont, rn.o, o)
                 d = dr.select(cont, rn.d, d)
                 thr = dr.select(cont, thr * w_next, thr)
+                # The first specular event names the component (COMPONENTS); deeper rays inherit it.
+                comp = dr.select(cont & (depth == 0), mi.UInt32(1), comp)
                 depth = dr.select(cont, depth + 1, depth)
                 alive = cont
-                return (o, d, thr, depth, alive, L, sp, spent, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0)
+                return (o, d, thr, depth, alive, L, sp, spent, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0,
+                        comp, scomp, C)
 
             out = dr.while_loop(state, cond, body, label="whitted")
             L, refl, refr, diffuse0, shape0, occ0 = out[5], out[12], out[13], out[14], out[15], out[16]
             aovs = [mi.Float(dr.select(refl, 1.0, 0.0)), mi.Float(dr.select(refr, 1.0, 0.0)),
                     mi.Float(dr.select(diffuse0, 1.0, 0.0)), shape0, shape0 * shape0]
             aovs += [mi.Float(dr.select(b, 1.0, 0.0)) for b in occ0]
+            aovs += [mi.Float(c[ch]) for c in out[19] for ch in range(3)]
             return L, aovs
 
         # ---- scalar: the lecture's recursion -------------------------------------------------------
-        def _trace(self, scene, ray, depth, info, thr):
+        def _trace(self, scene, ray, depth, info, thr, rec=None, parent=-1, kind="camera", factor=None):
+            """The radiance along ``ray``. With ``rec`` (a list), each ray is also recorded as a node (the
+            fields of tracer.ray_tree), in the same pre-order: shadow rays, then reflected, then refracted."""
+            node = None
+            if rec is not None:
+                node = _node(parent, depth, kind, ray, thr, factor)
+                rec.append(node)
+                parent = len(rec) - 1
             si = scene.ray_intersect(ray)
             if not si.is_valid():
+                if node is not None:
+                    node.update(status="missed", local=_v(self.background), radiance=_v(self.background))
+                if depth == 0:
+                    info["C"][0] = mi.Spectrum(self.background)
                 return mi.Spectrum(self.background)
             bsdf = si.bsdf(ray)
             glass, delta = split_flags(bsdf.flags())
+            shape = self._index_of(si.shape)
             if depth == 0:
-                info["shape"] = float([s.id() for s in self.shapes].index(si.shape.id()) + 1)
+                info["shape"] = float(shape + 1)
+            if node is not None:
+                cos_d = float(dr.dot(ray.d, si.n))
+                node.update(shape=shape, t=float(si.t), point=_v(si.p), normal=_v(si.n), cos=abs(cos_d),
+                            entering=cos_d < 0)
             if not delta:
-                L, occluded = self._direct(scene, si, bsdf, True)
+                L, occluded = self._direct(scene, si, bsdf, True, rec=rec, parent=parent, depth=depth, thr=thr)
                 if depth == 0:
                     info["diffuse"] = 1.0
                     info["occ"] = [1.0 if b else 0.0 for b in occluded]
+                    info["C"][0] = L
+                if node is not None:
+                    albedo = bsdf.eval_diffuse_reflectance(si)
+                    node.update(status="diffuse", albedo=_v(albedo), local=_v(mi.Spectrum(self.ambient) * albedo),
+                                radiance=_v(L))
                 return L
             if depth >= self.max_depth:
+                if node is not None:
+                    node.update(status="depth_limit", radiance=(0.0, 0.0, 0.0))
                 return mi.Spectrum(0.0)
+            if node is not None:
+                node["status"] = "specular"
+                if glass:  # Mitsuba's own Fresnel term and relative index at this hit, for the record
+                    F, _, _, eta_ti = mi.fresnel(si.wi.z, self._eta(si))
+                    node.update(F=float(F), eta=float(eta_ti))
             # Both children are sampled and counted first (pre-order, reflection first), then traced.
             children = []
             for comp in ((0, 1) if glass else (None,)):
@@ -228,21 +307,50 @@ def _define(mi, dr):
                 if comp is not None:
                     ctx.component = comp
                 bs, w = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), True)
-                if bs.pdf <= 0 or dr.max(thr * w) < MIN_WEIGHT or info["spent"] >= MAX_SPECULAR_RAYS:
+                skip = ("total_internal_reflection" if comp == 1 else "not_applicable") if bs.pdf <= 0 or \
+                    dr.max(w) <= 0 else ("below_min_weight" if dr.max(thr * w) < MIN_WEIGHT else
+                                         ("budget" if info["spent"] >= MAX_SPECULAR_RAYS else None))
+                if node is not None:
+                    node["no_refract" if comp == 1 else "no_reflect"] = skip
+                    if comp is None:
+                        node["no_refract"] = "not_applicable"  # a mirror has no refracted branch
+                if skip is not None:
                     continue
                 info["spent"] += 1
                 info["refr" if comp == 1 else "refl"] = 1.0
-                children.append((w, self._spawn(si, si.to_world(bs.wo))))
+                children.append((w, self._spawn(si, si.to_world(bs.wo)), "refracted" if comp == 1 else "reflected"))
             L = mi.Spectrum(0.0)
-            for w, r in children:
-                L += w * self._trace(scene, r, depth + 1, info, thr * w)
+            for w, r, child in children:
+                Lc = w * self._trace(scene, r, depth + 1, info, thr * w, rec, parent, child, w)
+                if depth == 0:
+                    info["C"][2 if child == "refracted" else 1] = Lc
+                L += Lc
+            if node is not None:
+                node["radiance"] = _v(L)
             return L
 
-        def _sample_scalar(self, scene, ray):
-            info = {"refl": 0.0, "refr": 0.0, "diffuse": 0.0, "shape": 0.0, "occ": [0.0] * self.n_lights, "spent": 0}
-            L = self._trace(scene, mi.Ray3f(ray), 0, info, mi.Spectrum(1.0))
+        def _sample_scalar(self, scene, ray, rec=None):
+            zero = mi.Spectrum(0.0)
+            info = {"refl": 0.0, "refr": 0.0, "diffuse": 0.0, "shape": 0.0, "occ": [0.0] * self.n_lights, "spent": 0,
+                    "C": [zero, zero, zero]}
+            L = self._trace(scene, mi.Ray3f(ray), 0, info, mi.Spectrum(1.0), rec)
             aovs = [info["refl"], info["refr"], info["diffuse"], info["shape"], info["shape"] ** 2] + info["occ"]
+            aovs += [float(c[ch]) for c in info["C"] for ch in range(3)]
             return L, [mi.Float(a) for a in aovs]
+
+        def _index_of(self, shape):
+            return [s.id() for s in self.shapes].index(shape.id())
+
+        def _eta(self, si):
+            """The glass's int_ior / ext_ior (the dielectric's eta), from the scene."""
+            return self.shape_eta[self._index_of(si.shape)]
+
+        def record(self, scene, ray):
+            """The ray tree of one camera ray, walked by the scalar recursion that renders scalar_rgb:
+            (radiance, nodes)."""
+            nodes: list = []
+            L, _ = self._sample_scalar(scene, ray, rec=nodes)
+            return L, nodes
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             if dr.is_jit_v(mi.Float):
@@ -266,4 +374,5 @@ def make(scene, mi_scene, offset_scale: float = 1.0):
     return _classes[variant]().configure(
         max_depth=scene.render.max_depth, background=scene.render.background, ambient=scene.render.ambient,
         n_lights=len(scene.lights), has_glass=any(m.kind == "glass" for m in scene.materials.values()),
-        shapes=shapes, offset_scale=offset_scale)
+        shapes=shapes, offset_scale=offset_scale,
+        shape_eta=[m.ior_inside / m.ior_outside if m.kind == "glass" else 1.0 for m in map(scene.material_of, scene.shapes)])

@@ -12,12 +12,14 @@ from . import integrator, translate
 from .variant import choose, mitsuba
 
 AOV_BASE = ["refl", "refr", "diffuse", "shape", "shape2"]
+COMPONENTS = integrator.COMPONENTS
 
 
 @dataclass
 class MiRender:
     image: np.ndarray  # H x W x 3 float32
     aovs: dict[str, np.ndarray] = field(default_factory=dict)  # H x W float32 each
+    components: dict[str, np.ndarray] = field(default_factory=dict)  # COMPONENTS -> H x W x 3, adding up to image
     seconds: float = 0.0
     variant: str = ""
     spp: int = 1
@@ -41,8 +43,14 @@ def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None 
     if out.shape[2] != 3 + len(names):
         raise RuntimeError(f"unexpected film channels: {out.shape[2]} for {3 + len(names)}")
     aovs = {n: np.ascontiguousarray(out[..., 3 + i]) for i, n in enumerate(names)}
-    return MiRender(image=np.ascontiguousarray(out[..., :3]), aovs=aovs, seconds=seconds,
+    components = {c: np.stack([aovs.pop(f"{c}_{ch}") for ch in "RGB"], axis=-1) for c in COMPONENTS}
+    return MiRender(image=np.ascontiguousarray(out[..., :3]), aovs=aovs, components=components, seconds=seconds,
                     variant=choose().variant, spp=spp, pattern=pattern, seed=seed)
+
+
+def component_channels(components: dict[str, np.ndarray], prefix: str = "") -> dict[str, np.ndarray]:
+    """Components as EXR layers (``direct.R``, ``direct.G``, ...), the channel names SPEC.md documents."""
+    return {f"{prefix}{c}.{ch}": components[c][..., i] for c in components for i, ch in enumerate("RGB")}
 
 
 def render_path(scene: Scene, *, spp: int = 256, seed: int = 0, max_depth: int | None = None,

@@ -26,7 +26,7 @@ import os
 import platform
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,8 +39,8 @@ from . import conditioning, integrator
 from .render import render_whitted
 
 STORE = Path(__file__).resolve().parent / "images"
-TRANSLATOR_VERSION = 1  # bump when translate.py changes what Mitsuba renders
-STORE_FORMAT = 3  # bump when the files' layout or channels change
+TRANSLATOR_VERSION = 2  # bump when translate.py changes what Mitsuba renders
+STORE_FORMAT = 5  # bump when the files' layout or channels change (or what conditioning.exr marks)
 CONVERGED_PASSES = 64
 CONVERGED_SPP_PER_PASS = 16
 IID_PASSES = 64
@@ -141,6 +141,12 @@ class Reference:
     sample_variance: np.ndarray | None = None  # per-sample variance of independent sampling (H x W x 3)
     converged_spp: int = 0
     conditioning: "conditioning.Conditioning | None" = None  # the exact image's ill-conditioned pixels
+    # The image's components (integrator.COMPONENTS -> H x W x 3): the exact ones, and the converged ones
+    # with the variance of their mean and their per-sample variance (as for the image).
+    components: dict = field(default_factory=dict)
+    converged_components: dict = field(default_factory=dict)
+    converged_component_variance: dict = field(default_factory=dict)
+    component_sample_variance: dict = field(default_factory=dict)
 
 
 class MissingReference(LookupError):
@@ -163,13 +169,24 @@ def load(scene: Scene, kinds=KINDS) -> Reference:
         ref.sample_variance = np.stack([read_exr(conv, f"var_{c}") for c in "RGB"], axis=-1)
         ref.converged_variance = np.stack([read_exr(conv, f"mvar_{c}") for c in "RGB"], axis=-1)
         ref.converged_spp = meta["images"]["converged"]["spp"]
+        for c in meta["images"]["converged"].get("components", []):
+            ref.converged_components[c] = read_exr(conv, c)
+            ref.converged_component_variance[c] = read_exr(conv, f"mvar_{c}")  # layers mvar_c.R, .G, .B
+            ref.component_sample_variance[c] = read_exr(conv, f"var_{c}")
     return ref
 
 
+def write_exact(path, r) -> None:
+    """An exact reference (a MiRender): RGB, the region AOVs as channels, the components as layers."""
+    from .render import component_channels
+    write_exr(path, r.image, extra={**r.aovs, **component_channels(r.components)})
+
+
 def read_exact(ref: Reference, exact: Path, cond: Path) -> None:
-    """Fills in ``ref``'s exact image, its AOVs (named in ref.meta) and its conditioning mask."""
+    """Fills in ``ref``'s exact image, its AOVs and components (named in ref.meta) and its conditioning mask."""
     ref.exact = read_exr(exact)
     ref.aovs = {n: read_exr(exact, n) for n in ref.meta["images"]["exact"]["aovs"]}
+    ref.components = {c: read_exr(exact, c) for c in ref.meta["images"]["exact"].get("components", [])}
     ref.conditioning = conditioning.Conditioning.read(cond)
 
 
@@ -185,38 +202,49 @@ def _versions() -> dict:
 
 def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CONVERGED_SPP_PER_PASS,
                      iid_passes: int = IID_PASSES, seed0: int = 1000, progress=None):
-    """Mean of independent jittered passes, the variance of that mean, and the i.i.d. per-sample variance."""
-    means, seconds = [], 0.0
+    """Mean of independent jittered passes, the variance of that mean, and the i.i.d. per-sample variance,
+    each a dict over ``image`` and the components (integrator.COMPONENTS)."""
+    keys = ("image",) + tuple(integrator.COMPONENTS)
+    seconds = 0.0
     total = passes + iid_passes
-    for p in range(passes):
-        r = render_whitted(scene, spp=spp, pattern="jittered", seed=seed0 + p)
-        means.append(r.image.astype(np.float64))
-        seconds += r.seconds
-        if progress:
-            progress(p + 1, total)
-    singles = []
-    for q in range(iid_passes):  # one independent sample per pixel per pass
-        r = render_whitted(scene, spp=1, pattern="jittered", seed=seed0 + passes + q)
-        singles.append(r.image.astype(np.float64))
-        seconds += r.seconds
-        if progress:
-            progress(passes + q + 1, total)
-    stack = np.stack(means)
-    mean = stack.mean(0)
-    mean_var = stack.var(0, ddof=1) / passes
+
+    def planes(r):
+        return {"image": r.image, **r.components}
+
+    def moments(n_passes, pass_spp, seed):
+        nonlocal seconds
+        s1 = {k: 0.0 for k in keys}
+        s2 = {k: 0.0 for k in keys}
+        for q in range(n_passes):
+            r = render_whitted(scene, spp=pass_spp, pattern="jittered", seed=seed + q)
+            for k, a in planes(r).items():
+                a = a.astype(np.float64)
+                s1[k] = s1[k] + a
+                s2[k] = s2[k] + a * a
+            seconds += r.seconds
+            if progress:
+                progress(q + 1 + (seed - seed0), total)
+        mean = {k: s1[k] / n_passes for k in keys}
+        var = {k: np.maximum(0.0, s2[k] - s1[k] * mean[k]) / (n_passes - 1) for k in keys}  # ddof = 1
+        return mean, var
+
+    mean, pass_var = moments(passes, spp, seed0)
+    _, single_var = moments(iid_passes, 1, seed0 + passes)  # one independent sample per pixel per pass
     # 64 single samples can all miss a small bright feature; stratified 16-spp passes cannot have more
     # variance than independent ones, so 16 x their spread bounds the i.i.d. variance from below too.
-    sample_var = np.maximum(np.stack(singles).var(0, ddof=1), stack.var(0, ddof=1) * spp)
+    sample_var = {k: np.maximum(single_var[k], pass_var[k] * spp).astype(np.float32) for k in keys}
+    mean_var = {k: (pass_var[k] / passes).astype(np.float32) for k in keys}
     info = {"spp": passes * spp, "passes": passes, "spp_per_pass": spp, "pattern": "jittered",
             "iid_passes": iid_passes, "seeds": [seed0, seed0 + total - 1], "seconds": seconds}
-    return mean.astype(np.float32), mean_var.astype(np.float32), sample_var.astype(np.float32), info
+    return {k: mean[k].astype(np.float32) for k in keys}, mean_var, sample_var, info
 
 
-def measure_conditioning(scene: Scene, exact: np.ndarray, spp: int):
-    """The conditioning mask of an exact image, at the exact gate's default tolerance, and its record."""
+def measure_conditioning(scene: Scene, exact: np.ndarray, spp: int, components: dict | None = None):
+    """The conditioning mask of an exact image (and its components), at the exact gate's default
+    tolerance, and its record."""
     from .gate import thresholds
     t = thresholds(scene.name, "exact")
-    cond = conditioning.measure(scene, exact, spp=spp, atol=t["atol"], rtol=t["rtol"])
+    cond = conditioning.measure(scene, exact, spp=spp, atol=t["atol"], rtol=t["rtol"], components=components)
     info = {"spp": spp, "atol": t["atol"], "rtol": t["rtol"], "offset_scales": list(conditioning.OFFSET_SCALES),
             "shift_pixels": conditioning.SHIFT, "shift_offset_scales": list(conditioning.SHIFT_OFFSET_SCALES),
             "fractions": {c: float(getattr(cond, c).mean()) for c in conditioning.CAUSES},
@@ -253,17 +281,24 @@ def _render_set(scene: Scene, kinds, images: dict, d: Path, progress) -> None:
     if "exact" in kinds:
         r = render_whitted(scene)
         images["exact"] = {"spp": r.spp, "pattern": r.pattern, "seed": r.seed, "seconds": r.seconds,
-                           "aovs": list(r.aovs),
-                           **_store_image(d, "exact", lambda p: write_exr(p, r.image, extra=r.aovs))}
+                           "aovs": list(r.aovs), "components": list(r.components),
+                           **_store_image(d, "exact", lambda p: write_exact(p, r))}
         t1 = time.perf_counter()
-        cond, info = measure_conditioning(scene, r.image, r.spp)
+        cond, info = measure_conditioning(scene, r.image, r.spp, r.components)
         images["conditioning"] = {**info, "seconds": time.perf_counter() - t1,
                                   **_store_image(d, "conditioning", cond.write)}
     if "converged" in kinds:
         mean, mean_var, var, info = render_converged(scene, progress=progress)
-        extra = {f"var_{c}": var[..., i] for i, c in enumerate("RGB")}
-        extra.update({f"mvar_{c}": mean_var[..., i] for i, c in enumerate("RGB")})
-        images["converged"] = {**info, **_store_image(d, "converged", lambda p: write_exr(p, mean, extra=extra))}
+        extra = {f"var_{c}": var["image"][..., i] for i, c in enumerate("RGB")}
+        extra.update({f"mvar_{c}": mean_var["image"][..., i] for i, c in enumerate("RGB")})
+        for c in integrator.COMPONENTS:  # layers c.R, mvar_c.R and var_c.R, ...
+            for i, ch in enumerate("RGB"):
+                extra[f"{c}.{ch}"] = mean[c][..., i]
+                extra[f"mvar_{c}.{ch}"] = mean_var[c][..., i]
+                extra[f"var_{c}.{ch}"] = var[c][..., i]
+        info["components"] = list(integrator.COMPONENTS)
+        images["converged"] = {**info, **_store_image(d, "converged",
+                                                      lambda p: write_exr(p, mean["image"], extra=extra))}
 
 
 def update(scene: Scene, kinds=KINDS, progress=None) -> dict:

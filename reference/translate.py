@@ -147,5 +147,9 @@ def scene_dict(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environme
 def load(scene: Scene, *, pattern: str, spp: int, seed: int = 0, environment: bool = False,
          area_light_radius: float | None = None, shift: tuple[float, float] = (0.0, 0.0)):
     mi = mitsuba()
+    # optimize=False: Mitsuba 3.9 merges shapes that share a BSDF into one unnamed shape, and then no hit
+    # can be told apart by shape (the shape AOV behind the edges region, explain's trees). Unmerged, every
+    # scene shape is its own Mitsuba shape, named shape_NNNNN (measured: the same image on facing_mirrors,
+    # whitted_1980 and mesh_knot; 21 pixels of cornell_box move, every one of them ill-conditioned).
     return mi.load_dict(scene_dict(scene, pattern=pattern, spp=spp, seed=seed, environment=environment,
-                                   area_light_radius=area_light_radius, shift=shift))
+                                   area_light_radius=area_light_radius, shift=shift), optimize=False)

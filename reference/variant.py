@@ -6,6 +6,7 @@ fminimum"), else ``scalar_rgb``. ``WHITTED_MI_VARIANT`` forces one.
 """
 from __future__ import annotations
 
+import contextlib
 import glob
 import os
 import re
@@ -104,3 +105,18 @@ def mitsuba():
     choose()
     import mitsuba as mi
     return mi
+
+
+@contextlib.contextmanager
+def scalar():
+    """Mitsuba switched to ``scalar_rgb`` for the duration (the ray-tree recorder walks one ray at a time),
+    then back to the chosen variant. Objects made inside belong to scalar_rgb and must not leave."""
+    choose()
+    import mitsuba as mi
+    with _lock:
+        previous = mi.variant()
+        mi.set_variant("scalar_rgb")
+        try:
+            yield mi
+        finally:
+            mi.set_variant(previous)

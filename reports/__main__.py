@@ -3,7 +3,8 @@ its stored reference (making missing ones), writes ``out/report/index.html`` wit
 it, prints a summary, and exits 1 when any scene fails.
 
 ``--tracer-cmd "prog {scene_json} {out} --spp {spp}" --pattern centers|jittered`` gates another program
-instead (see reference/external.py for the placeholders). Exit codes: 0 every check passed, 1 a check
+instead (see reference/external.py for the placeholders). ``python -m reports explain SCENE X Y`` prints
+one camera sample's ray tree in the tracer and in the reference (reports/explain.py). Exit codes: 0 every check passed, 1 a check
 failed (or the tracer failed on a scene), 2 a usage or set-up error."""
 from __future__ import annotations
 
@@ -15,6 +16,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["explain"]:  # python -m reports explain SCENE X Y (reports/explain.py)
+        from . import explain
+        return explain.main(argv[1:])
     ap = argparse.ArgumentParser(prog="python -m reports", description=__doc__.splitlines()[0])
     ap.add_argument("scenes", nargs="*", help="scene files (default: every canonical scene)")
     ap.add_argument("--out", default=str(Path("out") / "report"), help="report folder (default: out/report)")

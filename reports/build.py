@@ -85,6 +85,9 @@ class Options:
     candidate_fn: object = None  # (scene, mode) -> gate.Candidate; the built-in tracer when None
     tracer: object = None  # a reference.external.Tracer: gate that program instead of the built-in tracer
     sweeps: bool = True  # the quick speed-accuracy sweep and the stability sweeps (built-in tracer only)
+    # With candidate_fn: the faults it planted in the built-in tracer, per scene, so that the report's ray
+    # trees trace the same tracer (None: no trees for a candidate_fn's failures).
+    faults_for: object = None
 
 
 def tracer_info(opts: Options) -> dict:
@@ -113,7 +116,8 @@ def builtin_candidate(scene, mode: str, threads=None, progress=None):
         spp = gate.thresholds(scene.name, mode)["spp"]
         r = tracer.render(scene, spp=spp, pattern="jittered", seed=0, threads=threads, progress=progress)
     return gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs, r.stats["seconds"],
-                          r.stats["rays_per_second"]), r.stats
+                          r.stats["rays_per_second"], components=r.components,
+                          component_variance=r.component_variance), r.stats
 
 
 def _path_comparison(scene, whitted: np.ndarray, masks: dict, folder: Path, spp: int) -> dict:
@@ -200,6 +204,9 @@ def run_scene(path: Path, opts: Options, bar=None) -> dict:
         if not v.passed and opts.tracer is not None:
             note = external.diagnose(cand.image, ref_m.exact if mode == "exact" else ref_m.converged)
         d = v.to_dict()
+        if not v.passed and (opts.candidate_fn is None or opts.faults_for is not None):
+            faults = opts.faults_for(scene) if opts.faults_for is not None else 0
+            d["trees"] = explain_failures(scene, v, mode, cand, opts, folder / mode / "trees", faults)
         d["artifacts"] = {k: os.path.relpath(p, opts.out) for k, p in v.artifacts.items()}
         d["render_stats"] = stats
         d["diagnosis"] = note
@@ -231,12 +238,50 @@ def external_candidate(t, scene, mode: str, folder: Path):
     from reference import cache, gate
     spp = t.spp_for(scene)
     ref = cache.exact_reference(scene, spp) if mode == "exact" else None
-    img, seconds = t.render(scene, folder, spp=spp, seed=0)
-    cand = gate.Candidate(img, spp, t.effective_pattern, None, label=t.label, seconds=seconds)
+    img, components, seconds = t.run(scene, folder, spp=spp, seed=0)
+    cand = gate.Candidate(img, spp, t.effective_pattern, None, label=t.label, seconds=seconds, components=components)
     if ref is None:
         from reference import store
         ref = store.load(scene)
     return cand, {"seconds": seconds, "spp": spp}, ref
+
+
+MAX_TREES = 12  # per scene and mode: the worst pixels of each failing check, a handful each
+
+
+def explain_failures(scene, v, mode: str, cand, opts: Options, folder: Path, faults: int = 0) -> list[dict]:
+    """Both ray trees (for another tracer: the reference's alone, "what should happen here") of the worst
+    pixels of each failing check, written as JSON and text for the report's static pages."""
+    from . import explain
+    pixels: dict[tuple, list[str]] = {}
+    for region, pts in v.worst_pixels.items():
+        for x, y in pts:
+            if len(pixels) >= MAX_TREES and (x, y) not in pixels:
+                break
+            pixels.setdefault((x, y), []).append(region)
+    if not pixels:
+        return []
+    external_tracer = opts.tracer is not None
+    try:
+        res = explain.explain_many(scene, list(pixels), sample=None, spp=cand.spp,
+                                   pattern="centers" if external_tracer else cand.pattern, seed=0,
+                                   faults=faults, with_tracer=not external_tracer)
+    except Exception as exc:  # information only: never hides the gate's verdict
+        return [{"error": f"explain failed: {exc}"}]
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for (x, y), e in zip(pixels, res):
+        stem = f"x{x}_y{y}"
+        (folder / f"{stem}.json").write_text(json.dumps(e, indent=1))
+        text = explain.format_text(e)
+        (folder / f"{stem}.txt").write_text(text + "\n")
+        fd = e.get("first_divergence")
+        out.append({"pixel": [x, y], "checks": pixels[(x, y)], "sample": e["sample"],
+                    "reading": fd["reading"] if fd else ("the reference alone" if external_tracer else
+                                                         "the two trees agree on this sample"),
+                    "text": text, "json": os.path.relpath(folder / f"{stem}.json", opts.out),
+                    "txt": os.path.relpath(folder / f"{stem}.txt", opts.out)})
+    return out
 
 
 def load_optional(path: Path):

@@ -64,6 +64,16 @@ def read_exr(path, channel: str = "RGB") -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
+def exr_channel_names(path) -> set[str]:
+    """The names of every channel of an EXR file ('R', 'direct.R', ...)."""
+    import OpenEXR
+    try:
+        with OpenEXR.File(str(path), separate_channels=True) as f:
+            return set(f.channels())
+    except Exception as exc:
+        raise ImageError(f"{path}: not a readable EXR file ({exc})") from None
+
+
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
     """Linear radiance to 8-bit sRGB (clipped to [0, 1] first)."""
     x = np.clip(np.nan_to_num(linear, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)

@@ -48,6 +48,11 @@ def test_benchmark_runs_and_records_its_targets(tmp_path):
         assert [(r["triangles"] > 0, r["threads"]) for r in emb["primary"]] == [(True, 1), (True, 2)] * 2
         assert all(r["embree_hits"] > 0 and r["ratio"] > 0 for r in emb["primary"]) and len(emb["build"]) == 2
         assert any("Embree-16" in t["target"] for t in data["targets"])
+    # The recorder's A/B: the installed core against one built without the recorder, the same images.
+    rec = data["recorder"]
+    assert "skipped" not in rec, rec
+    assert len(rec["rows"]) == 4 and all(r["ratio"] > 0 and r["same_image"] for r in rec["rows"])
+    assert any("recorder costs nothing" in t["target"] for t in data["targets"])
 
 
 def test_stability_sweeps_run_and_mark_failures(tmp_path):

@@ -54,20 +54,23 @@ def test_the_numpy_example_passes_every_canonical_scene(pattern, tmp_path):
     assert "Traceback" not in r.stderr
 
 
-# fault, scene, mode, the region (or component of the image) that must fail
+# fault, scene, mode, the region that must fail, and the components (the EXR layers the example writes)
+# that must fail: exactly these
 NUMPY_FAULTS = [
-    ("eta_inverted", "glass_sphere", "exact", "refraction"),
-    ("no_shadows", "hard_shadow", "exact", "shadow"),
-    ("fresnel_constant", "glass_sphere", "exact", "refraction"),
-    ("reflect_off_axis", "mirror_sphere", "exact", "reflection"),
-    ("shadow_offset", "two_lights", "exact", "shadow"),
-    ("no_shadows", "hard_shadow", "statistical", "shadow"),
-    ("eta_inverted", "glass_sphere", "statistical", "refraction"),
+    ("eta_inverted", "glass_sphere", "exact", "refraction", {"reflection", "refraction"}),
+    ("no_shadows", "hard_shadow", "exact", "shadow", {"direct"}),
+    ("fresnel_constant", "glass_sphere", "exact", "refraction", {"reflection", "refraction"}),
+    ("reflect_off_axis", "mirror_sphere", "exact", "reflection", {"reflection"}),
+    ("shadow_offset", "two_lights", "exact", "shadow", {"direct"}),
+    ("no_shadows", "hard_shadow", "statistical", "shadow", {"direct"}),
+    ("eta_inverted", "glass_sphere", "statistical", "refraction", {"reflection", "refraction"}),
 ]
 
 
-@pytest.mark.parametrize("fault,scene_name,mode,region", NUMPY_FAULTS, ids=[f"{f[0]}-{f[2]}" for f in NUMPY_FAULTS])
-def test_planted_faults_in_the_numpy_example_fail_in_the_right_region(fault, scene_name, mode, region, tmp_path):
+@pytest.mark.parametrize("fault,scene_name,mode,region,components", NUMPY_FAULTS,
+                         ids=[f"{f[0]}-{f[2]}" for f in NUMPY_FAULTS])
+def test_planted_faults_in_the_numpy_example_fail_in_the_right_region(fault, scene_name, mode, region, components,
+                                                                       tmp_path):
     pattern = "centers" if mode == "exact" else "jittered"
     r, results = main_job(tmp_path, NUMPY + f" --fault {fault}", "--pattern", pattern, "--label", "numpy",
                           scenes_=[ROOT / f"scenes/canonical/{scene_name}.toml"])
@@ -76,6 +79,14 @@ def test_planted_faults_in_the_numpy_example_fail_in_the_right_region(fault, sce
     failed = {c["region"] for c in v["checks"] if not c["passed"]}
     assert not v["passed"] and region in failed, f"{fault}: {sorted(failed)}"
     assert f"{scene_name}" in r.stdout and "FAIL" in r.stdout
+    assert v["candidate"]["has_components"]
+    comps = {c["region"][:-len(" component")] for c in v["checks"] if not c["passed"] and c["region"].endswith(" component")}
+    assert comps == components, f"{fault}: components failing {sorted(comps)}"
+    # for another tracer, the report explains its worst pixels with the reference's tree alone
+    trees = v["trees"]
+    assert trees and all(t["reading"] == "the reference alone" for t in trees), trees
+    page = (tmp_path / "report" / "scenes" / f"{scene_name}.html").read_text()
+    assert "The reference&#39;s ray tree alone" in page or "The reference's ray tree alone" in page
 
 
 def test_the_builtin_tracer_gets_the_same_verdicts_through_the_external_route(tmp_path):
@@ -132,6 +143,9 @@ BAD_OUTPUTS = [
     ("resolution", "is 128 x 96 pixels; the scene is 256 x 192"),
     ("channels", "no channel 'RGB' (has Y): write R, G and B channels"),
     ("nan", "has 1 NaN and 1 infinite pixels"),
+    ("component_partial", "component layer 'direct' has only direct.R, direct.G; write R, G and B"),
+    ("component_nan", "component 'refraction' has 1 NaN and 0 infinite pixels"),
+    ("component_negative", "component 'reflection' has 1 pixels of negative radiance"),
 ]
 
 

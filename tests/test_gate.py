@@ -46,7 +46,8 @@ def builtin_candidate(scene, mode, *, seed=0, faults=0):
         r = tracer.render(scene, spp=gate.thresholds(scene.name, mode)["spp"], pattern="jittered", seed=seed,
                           faults=faults)
     return gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs, r.stats["seconds"],
-                          r.stats["rays_per_second"])
+                          r.stats["rays_per_second"], components=r.components,
+                          component_variance=r.component_variance)
 
 
 def check(scene, candidate, mode, artifacts=True):
@@ -171,7 +172,8 @@ def test_failure_writes_artifacts_and_a_useful_message(tmp_path):
     d = v.to_dict()
     import json
     json.dumps(d)  # plain data
-    assert d["passed"] is False and d["worst"]["region"] == "shadow"
+    assert d["passed"] is False and d["worst"]["region"] == "direct component"  # the effect whose light is wrong
+    assert "light that is wrong: direct component" in msg
 
 
 def test_gate_refuses_a_nan_image():

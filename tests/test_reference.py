@@ -104,6 +104,7 @@ def test_untranslatable_constructs_are_errors(mi_variant):
 
 
 def test_scalar_and_vectorised_integrators_agree(mi_variant, tmp_path):
+    # The image, the region AOVs and the components: the two implementations of the integrator.
     if not mi_variant.variant.startswith(("llvm", "cuda")):
         pytest.skip("no vectorised Mitsuba variant on this machine (needs LLVM 16+); nothing to compare")
     code = (
@@ -112,11 +113,12 @@ def test_scalar_and_vectorised_integrators_agree(mi_variant, tmp_path):
         "import scenes\n"
         "from reference.render import render_whitted\n"
         "out = []\n"
-        "for n in ('cornell_box', 'glass_prism', 'two_lights'):\n"
+        "for n in ('cornell_box', 'glass_prism', 'two_lights', 'whitted_1980'):\n"
         "    s = scenes.load(f'scenes/canonical/{n}.toml')\n"
         "    s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=40, height=30))\n"
         "    m = render_whitted(s, spp=1)\n"
-        "    out.append(np.concatenate([m.image, np.stack(list(m.aovs.values()), -1)], -1).ravel())\n"
+        "    out.append(np.concatenate([m.image, np.stack(list(m.aovs.values()), -1), *m.components.values()],\n"
+        "                              -1).ravel())\n"
         "np.save(sys.argv[2], np.concatenate(out))\n")
     res = {}
     for v in ("scalar_rgb", mi_variant.variant):

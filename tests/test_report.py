@@ -39,14 +39,17 @@ def report(tmp_path_factory):
             r = tracer.render(scene, faults=faults)
         else:
             r = tracer.render(scene, spp=16, pattern="jittered", faults=faults)
-        return gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs, r.stats["seconds"], r.stats["rays_per_second"])
+        return gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs, r.stats["seconds"], r.stats["rays_per_second"],
+                              components=r.components, component_variance=r.component_variance)
 
     mp = pytest.MonkeyPatch()
     mp.setattr(store, "STORE", images)
     try:
         out = tmp / "out"
         paths = [ROOT / "scenes/canonical/hard_shadow.toml", ROOT / "scenes/canonical/mirror_sphere.toml", evil]
-        results = build.run(paths, build.Options(out=out, path_spp=4, candidate_fn=candidate, sweeps=False))
+        results = build.run(paths, build.Options(
+            out=out, path_spp=4, candidate_fn=candidate, sweeps=False,
+            faults_for=lambda s: tracer.FAULTS["no_shadows"] if s.name == "hard_shadow" else 0))
         index = html.write(results, out)
     finally:
         mp.undo()
@@ -59,7 +62,15 @@ def test_results_json_is_the_data_behind_the_page(report):
     assert data["summary"] == {"scenes": 3, "passed": 2, "failed": 1}
     failing = [s for s in data["scenes"] if not s["passed"]]
     assert [s["name"] for s in failing] == ["hard_shadow"]
-    assert failing[0]["worst"]["region"] == "shadow"
+    assert failing[0]["worst"]["region"] == "direct component"  # the effect whose light is wrong
+    v = failing[0]["verdicts"]["exact"]
+    assert {c["region"] for c in v["checks"] if not c["passed"]} >= {"shadow", "direct component"}
+    # The worst pixels of each failing check, with both ray trees, written beside the page.
+    trees = v["trees"]
+    assert 1 <= len(trees) <= 12 and all((index.parent / t["json"]).is_file() for t in trees)
+    assert any("shadow ray to light 0: lit here, occluded by" in t["reading"] for t in trees), trees
+    passing = [s for s in data["scenes"] if s["passed"]]
+    assert all("trees" not in m for s in passing for m in s["verdicts"].values())
     html = index.read_text()
     assert "http://" not in html.replace('xmlns="http://www.w3.org/2000/svg"', "") and "https://" not in html
     assert INJECTED not in html and "&lt;script&gt;" in html
@@ -121,6 +132,23 @@ def test_report_in_a_real_browser(report):
         page.click("button[data-target=cand-exact]")
         assert img.get_attribute("src").endswith("candidate.png")
         assert "shadow: mismatch_fraction" in page.inner_text("body")
+        # the components side by side, the failing one marked
+        assert page.locator("table.components tr.failrow").first.inner_text().startswith("direct")
+        assert page.locator(".components-grid img").count() >= 3
+        # a click on the failing-pixel map shows the tree of the nearest explained pixel
+        trees = page.locator('pre.tree[data-mode="exact"]')
+        assert trees.count() >= 1
+        t0 = results["scenes"][0]["verdicts"]["exact"]["trees"][-1]
+        page.locator("#fail-exact").scroll_into_view_if_needed()
+        g = page.evaluate("""() => { const i = document.getElementById('fail-exact'), r = i.getBoundingClientRect();
+            return [r.left + i.clientLeft, r.top + i.clientTop, i.clientWidth, i.clientHeight, i.naturalWidth,
+                    i.naturalHeight]; }""")  # the content box, inside the image's border
+        page.mouse.click(g[0] + (t0["pixel"][0] + 0.5) * g[2] / g[4], g[1] + (t0["pixel"][1] + 0.5) * g[3] / g[5])
+        shown = page.locator('pre.tree[data-mode="exact"]:visible')
+        assert shown.count() == 1 and shown.get_attribute("data-x") == str(t0["pixel"][0])
+        assert "first divergence" in shown.inner_text() and "reference" in shown.inner_text()
+        page.locator('a.treelink[data-mode="exact"]').first.click()
+        assert page.locator('pre.tree[data-mode="exact"]:visible').count() == 1
         page.screenshot(path=str(SHOTS / "scene_failing.png"), full_page=True)
         browser.close()
     assert errors == []

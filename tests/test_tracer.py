@@ -331,7 +331,8 @@ def test_core_releases_the_gil():
     core = tracer.prepare(s)
     r = core.render(1, 64, True, np.zeros((2, 3)), 0, 1, *(np.zeros((192, 256, 3), np.float32) for _ in range(2)),
                     *(np.zeros((192, 256), np.int32) for _ in range(2)),
-                    *(np.zeros((192, 256), np.float32) for _ in range(3)), tracer.render.__globals__["_core"].Control())
+                    *(np.zeros((192, 256), np.float32) for _ in range(3)),
+                    *(np.zeros((3, 192, 256, 3), np.float32) for _ in range(2)), tracer.render.__globals__["_core"].Control())
     t1 = time.perf_counter()
     stop.set()
     th.join()

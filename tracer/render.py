@@ -16,7 +16,11 @@ from . import _core
 MATERIAL_KINDS = {"diffuse": 0, "checker": 1, "mirror": 2, "glass": 3}
 FAULTS = {"no_shadows": _core.FAULT_NO_SHADOWS, "constant_fresnel": _core.FAULT_CONSTANT_FRESNEL,
           "correlated_jitter": _core.FAULT_CORRELATED_JITTER, "half_stratum": _core.FAULT_HALF_STRATUM,
-          "shared_sequence": _core.FAULT_SHARED_SEQUENCE}
+          "shared_sequence": _core.FAULT_SHARED_SEQUENCE, "snell_inverted": _core.FAULT_SNELL_INVERTED,
+          "reflection_tilt": _core.FAULT_REFLECTION_TILT, "shadow_no_offset": _core.FAULT_SHADOW_NO_OFFSET}
+# The image's components (SPEC.md, "Image components"): each sample's radiance split by the first specular
+# event of its path. They add up to the image.
+COMPONENTS = ("direct", "reflection", "refraction")
 
 
 class RenderError(ValueError):
@@ -31,6 +35,8 @@ class Render:
     variance: np.ndarray  # variance of each pixel's mean, per channel
     aovs: dict[str, np.ndarray]  # shape_id, material, reflection, refraction, occluded
     stats: dict = field(default_factory=dict)
+    components: dict[str, np.ndarray] = field(default_factory=dict)  # COMPONENTS -> H x W x 3, adding up to image
+    component_variance: dict[str, np.ndarray] = field(default_factory=dict)  # the variance of each one's mean
     spp: int = 1
     pattern: str = "centers"
     seed: int = 0
@@ -122,6 +128,8 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
     aovs = {"shape_id": np.zeros((h, w), np.int32), "material": np.zeros((h, w), np.int32),
             "reflection": np.zeros((h, w), np.float32), "refraction": np.zeros((h, w), np.float32),
             "occluded": np.zeros((h, w), np.float32)}
+    comps = np.zeros((len(COMPONENTS), h, w, 3), np.float32)
+    comp_var = np.zeros_like(comps)
     control = _core.Control()
     bg_amb = np.array([st.background, st.ambient], dtype=np.float64)
     result: dict = {}
@@ -133,8 +141,8 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
         try:
             result["stats"] = core.render(st.max_depth, st.spp, st.pattern == "jittered", bg_amb, seed, threads,
                                           image, variance, aovs["shape_id"], aovs["material"],
-                                          aovs["reflection"], aovs["refraction"], aovs["occluded"], control,
-                                          faults, _points)
+                                          aovs["reflection"], aovs["refraction"], aovs["occluded"], comps,
+                                          comp_var, control, faults, _points)
         except BaseException as exc:  # surfaced in the calling thread
             result["error"] = exc
         finally:
@@ -173,7 +181,8 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
                  samples_per_second=stats["camera_rays"] / stats["seconds"] if stats["seconds"] > 0 else float("nan"))
     if progress is not None:
         progress(w * h, w * h)
-    return Render(image=image, variance=variance, aovs=aovs, stats=stats, spp=st.spp, pattern=st.pattern, seed=seed)
+    return Render(image=image, variance=variance, aovs=aovs, stats=stats, spp=st.spp, pattern=st.pattern, seed=seed,
+                  components=dict(zip(COMPONENTS, comps)), component_variance=dict(zip(COMPONENTS, comp_var)))
 
 
 def sample_points(scene: Scene, *, spp: int, pattern: str = "jittered", seed: int = 0, threads: int | None = None,
@@ -188,3 +197,49 @@ def sample_points(scene: Scene, *, spp: int, pattern: str = "jittered", seed: in
     points = np.full((h, w, spp, 2), np.nan)
     render(scene, threads=threads, seed=seed, faults=faults, _points=points)
     return points
+
+
+NODE_KINDS = ("camera", "reflected", "refracted", "shadow")
+NODE_STATUS = ("missed", "diffuse", "specular", "depth_limit", "lit", "occluded", "behind")
+SKIPS = (None, "not_applicable", "total_internal_reflection", "below_min_weight", "budget")
+
+
+def ray_tree(scene: Scene, x: int, y: int, *, sample: int = 0, spp: int | None = None, pattern: str | None = None,
+             seed: int = 0, faults: int = 0, core: "_core.Scene | None" = None) -> dict:
+    """The ray tree of one camera sample of pixel (x, y), recorded by the core while it traces that sample
+    with the render's own code (a recording build of the same functions, never used by ``render``).
+
+    Returns ``{"point": (px, py), "value": (r, g, b), "nodes": [...]}``: the sample's raster point, its
+    radiance as the render sums it into the pixel, and the nodes in pre-order (each node's shadow rays,
+    then its reflected subtree, then its refracted one), each with its parent's index, kind, status, the
+    ray, the hit (shape and material by name), the cosine, Fresnel F and eta = n1 / n2, the weight from the
+    camera, the factor from its parent, its own contribution (``local``) and the radiance it returns.
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError("tracer.ray_tree takes a scenes.Scene (use scenes.load(path))")
+    if spp is not None or pattern is not None:
+        scene = scene.with_overrides(spp=spp, pattern=pattern)
+    st = scene.render
+    w, h = scene.camera.width, scene.camera.height
+    for name, v, hi in (("x", x, w), ("y", y, h), ("sample", sample, st.spp)):
+        if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v < hi:
+            raise ValueError(f"{name} must be an integer from 0 to {hi - 1} (got {v!r})")
+    core = core or prepare(scene)
+    bg_amb = np.array([st.background, st.ambient], dtype=np.float64)
+    out = core.explain(st.max_depth, st.spp, st.pattern == "jittered", bg_amb, seed, faults, x, y, sample)
+    names = list(scene.materials)
+    for n in out["nodes"]:
+        n["kind"] = NODE_KINDS[n["kind"]]
+        n["status"] = NODE_STATUS[n["status"]]
+        n["no_reflect"], n["no_refract"] = SKIPS[n["no_reflect"]], SKIPS[n["no_refract"]]
+        n["shape_name"] = shape_label(scene, n["shape"]) if n["shape"] >= 0 else None
+        n["material_name"] = names[n["material"]] if n["material"] >= 0 else None
+        n["material_kind"] = scene.materials[names[n["material"]]].kind if n["material"] >= 0 else None
+    out.update(pixel=(x, y), sample=sample, spp=st.spp, pattern=st.pattern, seed=seed, renderer="tracer")
+    return out
+
+
+def shape_label(scene: Scene, i: int) -> str:
+    """How explain names shape i of a scene: its kind, its index in the file, its material."""
+    s = scene.shapes[i]
+    return f"{s.kind} {i} ({s.material})"

@@ -58,5 +58,17 @@ elif mode == "srgb":  # linear radiance replaced by its sRGB encoding, still in 
     sys.path.insert(0, str(ROOT))
     from scenes.images import srgb_encode
     write_exr(out, {"RGB": (srgb_encode(good_image()) / 255.0).astype(np.float32)})
+elif mode.startswith("component_"):  # a good image with a bad component layer beside it
+    img = good_image()
+    ch = {"RGB": img}
+    if mode == "component_partial":
+        ch.update({"direct.R": np.ascontiguousarray(img[..., 0]), "direct.G": np.ascontiguousarray(img[..., 1])})
+    else:
+        name = "refraction" if mode == "component_nan" else "reflection"
+        layer = np.zeros_like(img)
+        layer[2, 3, 0] = np.nan if mode == "component_nan" else -1.0
+        ch.update({f"{name}.{c}": np.ascontiguousarray(layer[..., i]) for i, c in enumerate("RGB")})  # OpenEXR
+        # reads an array's memory as it lies: a strided view would be written scrambled
+    write_exr(out, ch)
 else:
     sys.exit(f"unknown mode {mode}")

@@ -23,6 +23,7 @@ using OutRgb = nb::ndarray<float, nb::shape<-1, -1, 3>, nb::c_contig, nb::device
 using OutF = nb::ndarray<float, nb::shape<-1, -1>, nb::c_contig, nb::device::cpu>;
 using OutI = nb::ndarray<int32_t, nb::shape<-1, -1>, nb::c_contig, nb::device::cpu>;
 using OutPts = nb::ndarray<double, nb::shape<-1, -1, -1, 2>, nb::c_contig, nb::device::cpu>;
+using OutComp = nb::ndarray<float, nb::shape<3, -1, -1, 3>, nb::c_contig, nb::device::cpu>;
 
 wt::Vec3 v3(const double* p) { return {p[0], p[1], p[2]}; }
 
@@ -91,24 +92,27 @@ struct CoreScene {
 
     nb::dict render(int max_depth, int spp, bool jittered, In2<double, 3> bg_amb, uint64_t seed, int threads,
                     OutRgb image, OutRgb variance, OutI shape_id, OutI material, OutF reflection,
-                    OutF refraction, OutF occluded, wt::Control& control, uint32_t faults,
-                    std::optional<OutPts> points) {
+                    OutF refraction, OutF occluded, OutComp components, OutComp component_variance,
+                    wt::Control& control, uint32_t faults, std::optional<OutPts> points) {
         const int w = data.camera.width, h = data.camera.height;
         auto fits = [&](size_t a, size_t b) { return a == static_cast<size_t>(h) && b == static_cast<size_t>(w); };
         require(fits(image.shape(0), image.shape(1)) && fits(variance.shape(0), variance.shape(1)) &&
                     fits(shape_id.shape(0), shape_id.shape(1)) && fits(material.shape(0), material.shape(1)) &&
                     fits(reflection.shape(0), reflection.shape(1)) &&
-                    fits(refraction.shape(0), refraction.shape(1)) && fits(occluded.shape(0), occluded.shape(1)),
+                    fits(refraction.shape(0), refraction.shape(1)) && fits(occluded.shape(0), occluded.shape(1)) &&
+                    fits(components.shape(1), components.shape(2)) &&
+                    fits(component_variance.shape(1), component_variance.shape(2)),
                 "output arrays must be height x width");
-        require(bg_amb.shape(0) == 2, "bg_amb must be 2 x 3");
-        require(spp >= 1 && max_depth >= 0 && threads >= 1, "bad render settings");
-        data.settings = wt::Settings{max_depth, spp, jittered, v3(bg_amb.data()), v3(bg_amb.data() + 3), seed,
-                                     threads, faults};
+        settings(max_depth, spp, jittered, bg_amb, seed, threads, faults);
         if (points)
             require(fits(points->shape(0), points->shape(1)) && points->shape(2) == static_cast<size_t>(spp),
                     "points must be height x width x spp x 2");
-        wt::Outputs out{image.data(), variance.data(), shape_id.data(), material.data(), reflection.data(),
-                        refraction.data(), occluded.data(), points ? points->data() : nullptr};
+        wt::Outputs out{};
+        out.w = w; out.h = h;
+        out.image = image.data(); out.variance = variance.data(); out.shape_id = shape_id.data();
+        out.material = material.data(); out.reflection = reflection.data(); out.refraction = refraction.data();
+        out.occluded = occluded.data(); out.components = components.data();
+        out.component_variance = component_variance.data(); out.points = points ? points->data() : nullptr;
         wt::RayCounts counts;
         bool finished;
         double seconds;
@@ -130,6 +134,49 @@ struct CoreScene {
         stats["truncated_samples"] = counts.truncated;
         return stats;
     }
+
+    void settings(int max_depth, int spp, bool jittered, const In2<double, 3>& bg_amb, uint64_t seed, int threads,
+                  uint32_t faults) {
+        require(bg_amb.shape(0) == 2, "bg_amb must be 2 x 3");
+        require(spp >= 1 && max_depth >= 0 && threads >= 1, "bad render settings");
+        data.settings = wt::Settings{max_depth, spp, jittered, v3(bg_amb.data()), v3(bg_amb.data() + 3), seed,
+                                     threads, faults};
+    }
+
+    // One camera sample's ray tree, recorded by the render's own code (wt::explain), as plain Python data.
+    nb::dict explain(int max_depth, int spp, bool jittered, In2<double, 3> bg_amb, uint64_t seed, uint32_t faults,
+                     int x, int y, int sample) {
+        settings(max_depth, spp, jittered, bg_amb, seed, 1, faults);
+        require(x >= 0 && x < data.camera.width && y >= 0 && y < data.camera.height, "pixel outside the image");
+        require(sample >= 0 && sample < spp, "sample index outside 0 .. spp - 1");
+        wt::Recording rec{};
+        rec.x = x; rec.y = y; rec.sample = sample;
+        bool recorded;
+        {
+            nb::gil_scoped_release release;
+            recorded = wt::explain(data, rec);
+        }
+        if (!recorded) throw std::runtime_error("this core was built without the recorder (TRACER_RECORDER=OFF)");
+        auto vec = [](const double* a) { return nb::make_tuple(a[0], a[1], a[2]); };
+        nb::list nodes;
+        for (const wt::NodeRecord& n : rec.nodes) {
+            nb::dict d;
+            d["parent"] = n.parent; d["depth"] = n.depth;
+            d["kind"] = static_cast<int>(n.kind); d["status"] = static_cast<int>(n.status);
+            d["light"] = n.light; d["shape"] = n.shape; d["material"] = n.material; d["entering"] = n.entering != 0;
+            d["no_reflect"] = static_cast<int>(n.no_reflect); d["no_refract"] = static_cast<int>(n.no_refract);
+            d["origin"] = vec(n.o); d["direction"] = vec(n.d); d["tmax"] = n.tmax;
+            d["t"] = n.t; d["point"] = vec(n.p); d["normal"] = vec(n.n); d["cos"] = n.cos;
+            d["F"] = n.F; d["eta"] = n.eta; d["weight"] = vec(n.weight); d["factor"] = vec(n.factor);
+            d["albedo"] = vec(n.albedo); d["local"] = vec(n.local); d["radiance"] = vec(n.radiance);
+            nodes.append(d);
+        }
+        nb::dict out;
+        out["nodes"] = nodes;
+        out["point"] = nb::make_tuple(rec.px, rec.py);
+        out["value"] = vec(rec.value);
+        return out;
+    }
 };
 
 }  // namespace
@@ -147,6 +194,9 @@ NB_MODULE(_core, m) {
     m.attr("FAULT_CORRELATED_JITTER") = static_cast<uint32_t>(wt::kCorrelatedJitter);
     m.attr("FAULT_HALF_STRATUM") = static_cast<uint32_t>(wt::kHalfStratum);
     m.attr("FAULT_SHARED_SEQUENCE") = static_cast<uint32_t>(wt::kSharedSequence);
+    m.attr("FAULT_SNELL_INVERTED") = static_cast<uint32_t>(wt::kSnellInverted);
+    m.attr("FAULT_REFLECTION_TILT") = static_cast<uint32_t>(wt::kReflectionTilt);
+    m.attr("FAULT_SHADOW_NO_OFFSET") = static_cast<uint32_t>(wt::kShadowNoOffset);
     nb::class_<CoreScene>(m, "Scene", "A flattened scene with its BVH built.")
         .def(nb::init<In2<double, 14>, In2<double, 10>, In2<double, 7>, In2<double, 4>, InI, In2<double, 14>,
                       InI, In2<double, 9>, InI, InI, int, int>(),
@@ -158,5 +208,8 @@ NB_MODULE(_core, m) {
         .def_prop_ro("sah_cost", [](const CoreScene& s) { return s.data.bvh.sah_cost(); })
         .def("render", &CoreScene::render, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
              "threads"_a, "image"_a, "variance"_a, "shape_id"_a, "material"_a, "reflection"_a,
-             "refraction"_a, "occluded"_a, "control"_a, "faults"_a = 0, "points"_a = nb::none());
+             "refraction"_a, "occluded"_a, "components"_a, "component_variance"_a, "control"_a, "faults"_a = 0,
+             "points"_a = nb::none())
+        .def("explain", &CoreScene::explain, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
+             "faults"_a, "x"_a, "y"_a, "sample"_a);
 }

@@ -1,0 +1,41 @@
+"""A render worker for the bench's A/B of two builds of the core (reports/bench.py, part "recorder").
+
+    python reports/anchors/core_worker.py CORE_SO
+
+Loads the tracer with ``tracer._core`` taken from CORE_SO (another build of the same sources), then reads
+JSON requests from stdin, one per line ({"scene": path, "spp": n, "threads": t, "size": [w, h]}), renders,
+and answers each with the core's own render time. One process per build, so both stay loaded and warm.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+import sys
+
+
+def main() -> int:
+    so = sys.argv[1]
+    spec = importlib.util.spec_from_file_location("tracer._core", so)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["tracer._core"] = mod  # before `import tracer`: its `from . import _core` takes this one
+    spec.loader.exec_module(mod)
+    import scenes
+    import tracer
+    assert sys.modules["tracer.render"]._core is mod  # the build under test, not the installed one
+    cores = {}
+    for line in sys.stdin:
+        req = json.loads(line)
+        s = scenes.load(req["scene"])
+        w, h = req["size"]
+        s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=w, height=h))
+        key = (req["scene"], w, h)
+        if key not in cores:
+            cores[key] = tracer.prepare(s)
+        r = tracer.render(s, spp=req["spp"], pattern="jittered", threads=req["threads"], core=cores[key])
+        print(json.dumps({"seconds": r.stats["seconds"], "sum": float(r.image.astype("float64").sum())}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
