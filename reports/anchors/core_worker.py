@@ -14,15 +14,18 @@ import json
 import sys
 
 
-def main() -> int:
-    so = sys.argv[1]
+def load_core(so: str):
+    """Puts the core module at ``so`` in place of tracer._core (before ``import tracer``: its
+    ``from . import _core`` then takes this one)."""
     spec = importlib.util.spec_from_file_location("tracer._core", so)
     mod = importlib.util.module_from_spec(spec)
-    sys.modules["tracer._core"] = mod  # before `import tracer`: its `from . import _core` takes this one
+    sys.modules["tracer._core"] = mod
     spec.loader.exec_module(mod)
-    import scenes
-    import tracer
-    assert sys.modules["tracer.render"]._core is mod  # the build under test, not the installed one
+    return mod
+
+
+def serve(tracer, scenes) -> int:
+    """Answers render requests from stdin with the given tracer package, until stdin closes."""
     cores = {}
     for line in sys.stdin:
         req = json.loads(line)
@@ -35,6 +38,14 @@ def main() -> int:
         r = tracer.render(s, spp=req["spp"], pattern="jittered", threads=req["threads"], core=cores[key])
         print(json.dumps({"seconds": r.stats["seconds"], "sum": float(r.image.astype("float64").sum())}), flush=True)
     return 0
+
+
+def main() -> int:
+    mod = load_core(sys.argv[1])
+    import scenes
+    import tracer
+    assert sys.modules["tracer.render"]._core is mod  # the build under test, not the installed one
+    return serve(tracer, scenes)
 
 
 if __name__ == "__main__":
