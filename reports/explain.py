@@ -300,6 +300,7 @@ def explain_many(scene, pixels, *, sample: int | None = 0, spp: int | None = Non
               for x, y in pixels for i in samples}
     keys = list(ttrees)
     rtrees = dict(zip(keys, ray_trees(scene, [ttrees[k]["point"] for k in keys])))
+    cond = _conditioning(scene, spp, pattern)
     results = []
     for x, y in pixels:
         def gap(i):
@@ -311,8 +312,27 @@ def explain_many(scene, pixels, *, sample: int | None = 0, spp: int | None = Non
         results.append(_plain({"scene": scene.name, "pixel": [x, y], "sample": i, "spp": spp, "pattern": pattern,
                                "seed": seed, "point": list(tt["point"]), "tracer": tt if with_tracer else None,
                                "reference": rt, "chosen": "given" if sample is not None else "most divergent",
-                               **cmp}))
+                               "conditioning": _pixel_conditioning(cond, x, y), **cmp}))
     return results
+
+
+def _conditioning(scene, spp: int, pattern: str):
+    """The exact reference's conditioning mask when these are its points (the scene's own centres)."""
+    if pattern != "centers":
+        return None
+    from reference import store
+    try:
+        ref = store.load(scene, kinds=("exact",))
+    except Exception:  # no stored reference (a scene of one's own): nothing to say
+        return None
+    return ref.conditioning if ref.meta["images"]["exact"]["spp"] == spp else None
+
+
+def _pixel_conditioning(cond, x: int, y: int) -> dict | None:
+    if cond is None:
+        return None
+    causes = [c for c in ("offset", "edge") if bool(getattr(cond, c)[y, x])]
+    return {"ill": bool(causes), "causes": causes, "spread": float(cond.spread[y, x])}
 
 
 def _plain(x):
@@ -341,7 +361,8 @@ def node_lines(n: dict | None) -> list[str]:
     """What one node says, a few short lines."""
     if n is None:
         return ["(no such ray)"]
-    lines = [f"o={_vec(n['origin'])} d={_vec(n['direction'])}"]
+    # Positions with 7 digits: far from the origin (1e5) a start offset only shows in the last ones.
+    lines = [f"o={_vec(n['origin'], 7)} d={_vec(n['direction'])}"]
     st = n["status"]
     if n["kind"] == "shadow":
         tmax = n["tmax"]
@@ -355,7 +376,7 @@ def node_lines(n: dict | None) -> list[str]:
     else:
         side = "entering" if n["entering"] else "leaving"
         lines.append(f"hits {n.get('shape_name')} [{n.get('material_kind')}] t={n['t']:.6g} {side}, cos {n['cos']:.4g}")
-        lines.append(f"p={_vec(n['point'])} n={_vec(n['normal'])}")
+        lines.append(f"p={_vec(n['point'], 7)} n={_vec(n['normal'])}")
         if st == "diffuse":
             lines.append(f"albedo {_vec(n['albedo'])}, ambient term {_vec(n['local'])}")
         elif st == "depth_limit":
@@ -368,6 +389,11 @@ def node_lines(n: dict | None) -> list[str]:
                     lines.append(f"no {branch} ray: {_skip_words(n[side_key])}")
     lines.append(f"weight {_vec(n['weight'])}, factor {_vec(n['factor'])}, returns {_vec(n['radiance'], 6)}")
     return lines
+
+
+def _indent(depth: int) -> str:
+    """Two spaces a level, up to 12 levels (a fifty-bounce corridor would push the columns off the page)."""
+    return "  " * min(depth, 12)
 
 
 def format_text(res: dict) -> str:
@@ -383,17 +409,23 @@ def format_text(res: dict) -> str:
     fd = res.get("first_divergence")
     if tt:
         out.append(f"  first divergence: {fd['reading']}" if fd else "  the two trees agree node by node")
+    c = res.get("conditioning")
+    if c and c["ill"]:
+        why = {"offset": "the ray-start offset", "edge": "where on an edge its samples fall"}
+        out.append(f"  this pixel is ill-conditioned ({', '.join(c['causes'])}): its value depends on "
+                   f"{' and '.join(why[k] for k in c['causes'])}, a choice two correct renderers make "
+                   "differently; exact mode does not require it to match")
     out.append("")
     width = 66
     if res.get("rows") is None:  # the reference's tree alone
         for i, n in enumerate(rt["nodes"]):
-            pre = "  " * n["depth"]
+            pre = _indent(n["depth"])
             out.append(f"{pre}[{i}] depth {n['depth']} {_label(n)}")
             out += [f"{pre}    {s}" for s in node_lines(n)]
         return "\n".join(out)
     out.append(f"{'':4}{'tracer':<{width}} | reference")
     for i, row in enumerate(res["rows"]):
-        pre = "  " * row["depth"]
+        pre = _indent(row["depth"])
         mark = ">> " if row.get("first") else ("!  " if row["differences"] else "   ")
         out.append(f"{mark}{pre}depth {row['depth']} {row['label']}"
                    + (f"   <-- first divergence: {fd['reading']}" if row.get("first") else ""))

@@ -256,3 +256,35 @@ def test_explain_many_shares_the_work_and_agrees_with_explain():
     one = explain(s, 30, 40, sample=1)
     assert many[1]["reference"]["value"] == one["reference"]["value"]
     assert many[1]["tracer"]["value"] == one["tracer"]["value"]
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "scenes/stress").glob("*.toml")), ids=lambda p: p.stem)
+def test_explain_reads_every_stress_scene(path):
+    # Where methods break down the trees are deepest (fifty mirror bounces, nested glass, 1e5 from the origin):
+    # explain must still align them, print them and find no divergence on a well-conditioned pixel of a
+    # scene the gate passes.
+    from reports.explain import format_text
+    s = scenes.load(path)
+    ref = store.load(s, kinds=("exact",))
+    rng = np.random.default_rng(7)
+    pix = [(int(x), int(y)) for x, y in rng.integers(0, [s.camera.width, s.camera.height], size=(6, 2))]
+    for e in explain_many(s, pix, sample=None):
+        text = format_text(e)
+        assert text.count("\n") >= 3 and ("first divergence" in text or "agree" in text)
+        fd = e["first_divergence"]
+        x, y = e["pixel"]
+        if gate.expected_difference(s.name) is None and not ref.conditioning.ill[y, x]:
+            assert fd is None or fd["minor"], (s.name, e["pixel"], fd)
+
+
+def test_explain_says_when_a_pixel_is_ill_conditioned():
+    s = load("whitted_1980")
+    cond = store.load(s, kinds=("exact",)).conditioning
+    ys, xs = np.nonzero(cond.offset)
+    e = explain(s, int(xs[0]), int(ys[0]), sample=None)
+    assert e["conditioning"]["ill"] and "offset" in e["conditioning"]["causes"]
+    from reports.explain import format_text
+    assert "this pixel is ill-conditioned (offset" in format_text(e)
+    ok = explain(s, 128, 150, sample=0)
+    assert ok["conditioning"] == {"ill": False, "causes": [], "spread": ok["conditioning"]["spread"]}
+    assert explain(s, 128, 150, sample=0, spp=16)["conditioning"] is None  # not the stored reference's points
