@@ -48,10 +48,6 @@ def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None 
                     variant=choose().variant, spp=spp, pattern=pattern, seed=seed)
 
 
-def component_channels(components: dict[str, np.ndarray], prefix: str = "") -> dict[str, np.ndarray]:
-    """Components as EXR layers (``direct.R``, ``direct.G``, ...), the channel names SPEC.md documents."""
-    return {f"{prefix}{c}.{ch}": components[c][..., i] for c in components for i, ch in enumerate("RGB")}
-
 
 def render_path(scene: Scene, *, spp: int = 256, seed: int = 0, max_depth: int | None = None,
                 area_lights: bool = True, environment: bool = True) -> MiRender:

@@ -178,7 +178,7 @@ def load(scene: Scene, kinds=KINDS) -> Reference:
 
 def write_exact(path, r) -> None:
     """An exact reference (a MiRender): RGB, the region AOVs as channels, the components as layers."""
-    from .render import component_channels
+    from scenes.images import component_channels
     write_exr(path, r.image, extra={**r.aovs, **component_channels(r.components)})
 
 

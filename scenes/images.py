@@ -64,6 +64,11 @@ def read_exr(path, channel: str = "RGB") -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
+def component_channels(components: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """An image's components (SPEC.md, "Image components") as EXR layers: ``direct.R``, ``direct.G`` ..."""
+    return {f"{c}.{ch}": components[c][..., i] for c in components for i, ch in enumerate("RGB")}
+
+
 def exr_channel_names(path) -> set[str]:
     """The names of every channel of an EXR file ('R', 'direct.R', ...)."""
     import OpenEXR

@@ -96,13 +96,18 @@ def test_the_builtin_tracer_gets_the_same_verdicts_through_the_external_route(tm
     t = external.Tracer(BUILTIN, pattern="centers", label="builtin")
     for path in scenes.canonical():
         scene = scenes.load(path)
-        img, _ = t.render(scene, tmp_path / scene.name, spp=scene.render.spp)
+        img, comps, _ = t.run(scene, tmp_path / scene.name, spp=scene.render.spp)
         ref = store.load(scene)
-        outside = gate.evaluate(scene, gate.Candidate(img, scene.render.spp, "centers"), ref, mode="exact")
+        outside = gate.evaluate(scene, gate.Candidate(img, scene.render.spp, "centers", components=comps), ref,
+                                mode="exact")
         r = tracer.render(scene)
-        inside = gate.evaluate(scene, gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs), ref, mode="exact")
+        inside = gate.evaluate(scene, gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs,
+                                                     components=r.components), ref, mode="exact")
         assert np.array_equal(img, r.image)
-        assert outside.passed == inside.passed
+        # the CLI writes the components as EXR layers: the same arrays, compared the same way
+        assert set(comps) == set(tracer.COMPONENTS)
+        assert all(np.array_equal(comps[c], r.components[c]) for c in comps)
+        assert outside.passed == inside.passed and outside.components.keys() == inside.components.keys()
         assert outside.summary["mismatched_pixels"] == inside.summary["mismatched_pixels"]
 
 

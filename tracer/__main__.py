@@ -19,7 +19,9 @@ def _main(argv=None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("render", help="render a scene to a linear EXR")
     r.add_argument("scene")
-    r.add_argument("-o", "--output", required=True, help="linear RGB EXR to write")
+    r.add_argument("-o", "--output", required=True,
+                   help="linear RGB EXR to write, with the image's components as layers direct.R ... refraction.B")
+    r.add_argument("--no-components", action="store_true", help="write R, G and B only")
     r.add_argument("--png", help="also write an sRGB PNG for people")
     r.add_argument("--spp", type=int, help="samples per pixel (default: the scene's)")
     r.add_argument("--pattern", choices=("centers", "jittered"), help="sample pattern (default: the scene's)")
@@ -100,7 +102,9 @@ def _main(argv=None) -> int:
     import tempfile
     done: list[tuple[str, str]] = []
     try:
-        for out, write in ((args.output, lambda t: write_exr(t, result.image)),
+        from scenes.images import component_channels
+        layers = {} if args.no_components else component_channels(result.components)
+        for out, write in ((args.output, lambda t: write_exr(t, result.image, extra=layers)),
                            (args.png, lambda t: write_png(t, srgb_encode(result.image)))):
             if out is None:
                 continue
