@@ -1,0 +1,136 @@
+"""A/B of two builds of the tracer, for ``python -m reports.bench``: the core with and without the ray-tree
+recorder (part "recorder"), and this checkout against another git revision (``--against REV``).
+
+Each side runs in a warm worker process of its own (reports/anchors/core_worker.py, rev_worker.py); the
+two alternate A, B, B, A, ... on the same requests, and the ratios of their medians are reported.
+"""
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+WORKER = ROOT / "reports" / "anchors" / "core_worker.py"
+RECORDER_SCENES = ("whitted_1980", "mesh_knot", "glass_sphere", "cornell_box")
+
+
+def build_core_variant(name: str, *cmake_args: str) -> tuple[Path | None, str]:
+    """Builds the core with other CMake options into build/bench-NAME (incremental); (None, why) on failure."""
+    import shutil
+    import sysconfig
+    cmake = shutil.which("cmake", path=str(Path(sys.executable).parent)) or shutil.which("cmake")
+    if cmake is None:
+        return None, "cmake not found"
+    d = ROOT / "build" / f"bench-{name}"
+    cfg = [cmake, "-S", str(ROOT), "-B", str(d), "-DCMAKE_BUILD_TYPE=Release", f"-DPython_EXECUTABLE={sys.executable}",
+           *cmake_args]
+    for cmd in (cfg, [cmake, "--build", str(d), "--target", "_core", "-j", "2"]):
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=ROOT)
+        if r.returncode != 0:
+            return None, f"{' '.join(cmd[:3])} failed: {(r.stderr or r.stdout).strip()[-300:]}"
+    so = sorted(d.glob("_core*" + (sysconfig.get_config_var("EXT_SUFFIX") or ".so")))
+    return (so[0], "") if so else (None, f"no _core module in {d}")
+
+
+def ab_cores(a_so, b_so, requests: list[dict], repeats: int) -> list[dict]:
+    """Each request rendered by two builds of the core, alternating A, B, B, A, ... in two warm workers;
+    the median of each side's core time and their ratio B / A per request. A side is a core module's path,
+    or a worker's whole command line (another revision: rev_worker.py)."""
+    cmd = lambda so: so if isinstance(so, list) else [sys.executable, str(WORKER), str(so)]  # noqa: E731
+    procs = {k: subprocess.Popen(cmd(so), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+             for k, so in (("a", a_so), ("b", b_so))}
+
+    def ask(k, req):
+        procs[k].stdin.write(json.dumps(req) + "\n")
+        procs[k].stdin.flush()
+        return json.loads(procs[k].stdout.readline())
+
+    rows = []
+    try:
+        for req in requests:
+            ask("a", req), ask("b", req)  # warm-up (BVH build, first-touch of buffers)
+            times = {"a": [], "b": []}
+            sums = set()
+            for i in range(repeats):
+                for k in (("a", "b") if i % 2 == 0 else ("b", "a")):
+                    r = ask(k, req)
+                    times[k].append(r["seconds"])
+                    sums.add(round(r["sum"], 6))
+            ta, tb = statistics.median(times["a"]), statistics.median(times["b"])
+            rows.append({**req, "a_seconds": ta, "b_seconds": tb, "ratio": tb / ta, "same_image": len(sums) == 1})
+    finally:
+        for p in procs.values():
+            p.stdin.close()
+            p.wait(timeout=60)
+    return rows
+
+
+def part_recorder(args) -> dict:
+    """The cost of the recorder when it is not recording: the installed core (recorder compiled in) against
+    one built without it, on the same renders. Ratios are with / without (1.0: it costs nothing)."""
+    # Both builds made the same way (this CMake, Release), so that only the option differs.
+    so, why = build_core_variant("norecorder", "-DTRACER_RECORDER=OFF")
+    with_so, why2 = build_core_variant("recorder", "-DTRACER_RECORDER=ON") if so else (None, "")
+    if so is None or with_so is None:
+        print(f"\n== recorder A/B skipped: {why or why2} ==")
+        return {"skipped": why or why2}
+    print(f"\n== Render time with the recorder compiled in / without it (median of {args.repeats}, alternating) ==")
+    size = [args.size * 3 // 2, args.size * 9 // 8]  # 768 x 576 by default: renders of 0.1 s and more
+    reqs = [{"scene": str(ROOT / f"scenes/canonical/{n}.toml"), "spp": 16, "threads": 2, "size": size}
+            for n in RECORDER_SCENES]
+    # The render's object file, compiled in both builds: identical bytes mean the render's code is the same.
+    objs = [Path(x).parent / "CMakeFiles" / "_core.dir" / "tracer" / "src" / "render.cpp.o" for x in (so, with_so)]
+    same_object = all(o.is_file() for o in objs) and objs[0].read_bytes() == objs[1].read_bytes()
+    print(f"  render.cpp's object file identical in both builds: {'yes' if same_object else 'NO'}")
+    rows = ab_cores(Path(so), Path(with_so), reqs, args.repeats)
+    for r in rows:
+        print(f"  {Path(r['scene']).stem:16s} without {r['a_seconds']:.4f} s  with {r['b_seconds']:.4f} s  "
+              f"ratio {r['ratio']:.3f}{'' if r['same_image'] else '  (images differ!)'}")
+    ratios = [r["ratio"] for r in rows]
+    # The control: one build against itself, in two processes, the same way: the noise of the comparison.
+    control = [r["ratio"] for r in ab_cores(Path(so), Path(so), reqs, args.repeats)]
+    print(f"  median ratio {statistics.median(ratios):.3f}; control (one build against itself) "
+          + ", ".join(f"{c:.3f}" for c in control))
+    return {"rows": rows, "median_ratio": statistics.median(ratios), "without": str(so), "with": str(with_so),
+            "render_object_identical": same_object, "control_ratios": control}
+
+
+def part_against(rev: str, args) -> dict:
+    """The whole tracer of this checkout against another git revision's (its own Python package and core,
+    built the same way), on every canonical scene at 512 x 512 and 16 spp, 2 threads: ratios this / REV."""
+    import sysconfig
+    tree = ROOT / "build" / f"rev-{rev}"
+    if not (tree / "tracer").is_dir():
+        r = subprocess.run(["git", "worktree", "add", "--detach", "-f", str(tree), rev], cwd=ROOT,
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            return {"skipped": f"git worktree add {rev} failed: {r.stderr.strip()[-300:]}"}
+    import shutil
+    cmake = shutil.which("cmake")
+    d = tree / "build-bench"
+    for c in ([cmake, "-S", str(tree), "-B", str(d), "-DCMAKE_BUILD_TYPE=Release", f"-DPython_EXECUTABLE={sys.executable}"],
+              [cmake, "--build", str(d), "--target", "_core", "-j", "2"]):
+        r = subprocess.run(c, capture_output=True, text=True, timeout=900)
+        if r.returncode != 0:
+            return {"skipped": f"building {rev}'s core failed: {(r.stderr or r.stdout).strip()[-300:]}"}
+    old_so = sorted(d.glob("_core*" + sysconfig.get_config_var("EXT_SUFFIX")))[0]
+    new_so, why = build_core_variant("recorder", "-DTRACER_RECORDER=ON")
+    if new_so is None:
+        return {"skipped": why}
+    site = sysconfig.get_paths()["purelib"]
+    old = [sys.executable, "-S", str(ROOT / "reports" / "anchors" / "rev_worker.py"), str(tree), str(old_so), site]
+    import scenes
+    reqs = [{"scene": str(p), "spp": 16, "threads": 2, "size": [args.size, args.size]} for p in scenes.canonical()]
+    print(f"\n== This checkout against {rev} (median of {args.repeats}, alternating) ==")
+    rows = ab_cores(old, Path(new_so), reqs, args.repeats)
+    for r in rows:
+        print(f"  {Path(r['scene']).stem:16s} {rev} {r['a_seconds']:.4f} s  this {r['b_seconds']:.4f} s  "
+              f"ratio {r['ratio']:.3f}")
+    med = statistics.median(r["ratio"] for r in rows)
+    print(f"  median ratio this / {rev}: {med:.3f}")
+    return {"rev": rev, "rows": rows, "median_ratio": med}
+
+
