@@ -250,7 +250,7 @@ struct TileTracer {
             add(missed, w * V3::splat(bg.x, bg.y, bg.z), comp);
         }
         if constexpr (kRecord) {
-            if (node >= 0) record_hit(rec->nodes[node], p, hx, hy, hz, nx, ny, nz, c0, c1, c2, depth,
+            if (node >= 0) record_hit(rec->nodes[node], p, hx, hy, hz, nx, ny, nz, c0, c1, c2,
                                       (missed >> rec_lane) & 1u, (diffuse >> rec_lane) & 1u);
         }
         if (!(diffuse | mirror | glass)) return;
@@ -286,7 +286,7 @@ struct TileTracer {
     // What a node hit (explain): shape, material, point, normal, albedo; the background on a miss.
     void record_hit(NodeRecord& n, const Packet& p, const double* hx, const double* hy, const double* hz,
                     const double* nx, const double* ny, const double* nz, const double* c0, const double* c1,
-                    const double* c2, int depth, bool missed, bool diffuse) {
+                    const double* c2, bool missed, bool diffuse) {
         const int k = rec_lane;
         if (missed) {
             const Vec3& bg = s.settings.background;
@@ -306,7 +306,6 @@ struct TileTracer {
             const Vec3& amb = s.settings.ambient;
             n.local[0] = c0[k] * amb.x; n.local[1] = c1[k] * amb.y; n.local[2] = c2[k] * amb.z;
         }
-        (void)depth;
     }
 
     // Radiance goes into its component alone; the sample's value is their sum (trace_camera), so the
