@@ -126,14 +126,15 @@ class Verdict:
         d["failures"] = [str(c) for c in self.failures]
         w = self.worst
         d["worst"] = asdict(w) if w else None
-        return _jsonable(d)
+        return jsonable(d)
 
 
-def _jsonable(x):
+def jsonable(x):
+    """Plain JSON data: numpy scalars as Python numbers, NaN as null, infinities as "inf" and "-inf"."""
     if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
+        return {k: jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, (np.floating, float)):
         x = float(x)
         return x if np.isfinite(x) else (None if np.isnan(x) else ("inf" if x > 0 else "-inf"))

@@ -39,16 +39,7 @@ def ray_trees(scene: Scene, points, *, offset_scale: float = 1.0) -> list[dict]:
             L, nodes = integ.record(mi_scene, ray)
             out.append({"point": (px, py), "value": (float(L[0]), float(L[1]), float(L[2])), "nodes": nodes,
                         "renderer": "reference", "variant": "scalar_rgb", "offset_scale": offset_scale})
-    names = list(scene.materials)
     for tree in out:
         for n in tree["nodes"]:
-            n["material"] = names.index(scene.shapes[n["shape"]].material) if n["shape"] >= 0 else -1
-            n["shape_name"] = _label(scene, n["shape"]) if n["shape"] >= 0 else None
-            n["material_name"] = names[n["material"]] if n["material"] >= 0 else None
-            n["material_kind"] = scene.materials[names[n["material"]]].kind if n["material"] >= 0 else None
+            n.update(scene.describe_shape(n["shape"]))
     return out
-
-
-def _label(scene: Scene, i: int) -> str:
-    s = scene.shapes[i]
-    return f"{s.kind} {i} ({s.material})"

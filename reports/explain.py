@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from reference.gate import jsonable
+
 # What "differs" means, per quantity, for a node at depth d. Mitsuba computes in float32 and starts every
 # secondary ray up to 1.5e-4 (1 + |p|) off its surface, so two correct trees drift apart with depth (curved
 # glass turns a moved origin into a turned ray). Measured on every canonical scene (sample 0 of every ninth
@@ -309,7 +311,7 @@ def explain_many(scene, pixels, *, sample: int | None = 0, spp: int | None = Non
         i = samples[0] if len(samples) == 1 or not with_tracer else max(samples, key=lambda k: (gap(k), -k))
         tt, rt = ttrees[(x, y, i)], rtrees[(x, y, i)]
         cmp = compare(tt if with_tracer else None, rt)
-        results.append(_plain({"scene": scene.name, "pixel": [x, y], "sample": i, "spp": spp, "pattern": pattern,
+        results.append(jsonable({"scene": scene.name, "pixel": [x, y], "sample": i, "spp": spp, "pattern": pattern,
                                "seed": seed, "point": list(tt["point"]), "tracer": tt if with_tracer else None,
                                "reference": rt, "chosen": "given" if sample is not None else "most divergent",
                                "conditioning": _pixel_conditioning(cond, x, y), **cmp}))
@@ -333,20 +335,6 @@ def _pixel_conditioning(cond, x: int, y: int) -> dict | None:
         return None
     causes = [c for c in ("offset", "edge") if bool(getattr(cond, c)[y, x])]
     return {"ill": bool(causes), "causes": causes, "spread": float(cond.spread[y, x])}
-
-
-def _plain(x):
-    if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, (np.floating,)):
-        return float(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, float) and not math.isfinite(x):
-        return "inf" if x > 0 else ("-inf" if x < 0 else None)
-    return x
 
 
 # ---- text -----------------------------------------------------------------------------------------------

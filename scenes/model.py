@@ -133,6 +133,15 @@ class Scene:
     def material_of(self, shape: Shape) -> Material:
         return self.materials[shape.material]
 
+    def describe_shape(self, i: int) -> dict:
+        """Shape i as a ray-tree node names it (both renderers' explain): a label (its kind, its index in the
+        file, its material), its material's index, name and kind; i < 0 (nothing hit) gives none of them."""
+        if i < 0:
+            return {"shape_name": None, "material": -1, "material_name": None, "material_kind": None}
+        s = self.shapes[i]
+        return {"shape_name": f"{s.kind} {i} ({s.material})", "material": list(self.materials).index(s.material),
+                "material_name": s.material, "material_kind": self.materials[s.material].kind}
+
     def with_overrides(self, **render_overrides) -> "Scene":
         """A copy with some render settings replaced (used by sweeps and tests, validated the same way)."""
         from .loader import override_render

@@ -227,19 +227,11 @@ def ray_tree(scene: Scene, x: int, y: int, *, sample: int = 0, spp: int | None =
     core = core or prepare(scene)
     bg_amb = np.array([st.background, st.ambient], dtype=np.float64)
     out = core.explain(st.max_depth, st.spp, st.pattern == "jittered", bg_amb, seed, faults, x, y, sample)
-    names = list(scene.materials)
     for n in out["nodes"]:
         n["kind"] = NODE_KINDS[n["kind"]]
         n["status"] = NODE_STATUS[n["status"]]
         n["no_reflect"], n["no_refract"] = SKIPS[n["no_reflect"]], SKIPS[n["no_refract"]]
-        n["shape_name"] = shape_label(scene, n["shape"]) if n["shape"] >= 0 else None
-        n["material_name"] = names[n["material"]] if n["material"] >= 0 else None
-        n["material_kind"] = scene.materials[names[n["material"]]].kind if n["material"] >= 0 else None
+        n.update(scene.describe_shape(n["shape"]))
     out.update(pixel=(x, y), sample=sample, spp=st.spp, pattern=st.pattern, seed=seed, renderer="tracer")
     return out
 
-
-def shape_label(scene: Scene, i: int) -> str:
-    """How explain names shape i of a scene: its kind, its index in the file, its material."""
-    s = scene.shapes[i]
-    return f"{s.kind} {i} ({s.material})"
