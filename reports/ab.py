@@ -99,6 +99,14 @@ def part_recorder(args) -> dict:
 
 
 def part_against(rev: str, args) -> dict:
+    """``--against REV``, or one line saying why it could not run (an unknown revision, a failed build)."""
+    out = _against(rev, args)
+    if "skipped" in out:
+        print(f"\n== against {rev} skipped: {out['skipped']} ==")
+    return out
+
+
+def _against(rev: str, args) -> dict:
     """The whole tracer of this checkout against another git revision's (its own Python package and core,
     built the same way), on every canonical scene at 512 x 512 and 16 spp, 2 threads: ratios this / REV."""
     import sysconfig

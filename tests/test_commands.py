@@ -55,6 +55,15 @@ def test_benchmark_runs_and_records_its_targets(tmp_path):
     assert any("recorder costs nothing" in t["target"] for t in data["targets"])
 
 
+def test_benchmark_against_an_unknown_revision_says_so_in_one_line(tmp_path):
+    out = tmp_path / "bench.json"
+    r = run("-m", "reports.bench", "--skip", "equal", "--skip", "error", "--skip", "scaling", "--skip", "embree",
+            "--skip", "recorder", "--against", "no-such-revision-xyz", "--out", out)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert "against no-such-revision-xyz skipped: git worktree add no-such-revision-xyz failed" in r.stdout
+    assert "skipped" in json.loads(out.read_text())["against"]
+
+
 def test_stability_sweeps_run_and_mark_failures(tmp_path):
     out = tmp_path / "stability.json"
     r = run("-m", "reports.stability", "--out", out)
