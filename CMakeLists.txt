@@ -25,7 +25,8 @@ nanobind_add_module(_core NB_STATIC
   tracer/src/render.cpp
   tracer/src/explain.cpp
   tracer/src/bvh.cpp
-  tracer/src/packet.cpp)
+  tracer/src/packet.cpp
+  tracer/src/primary.cpp)
 target_link_libraries(_core PRIVATE Threads::Threads)
 # The ray-tree recorder behind tracer.ray_tree (explain) is a separate instantiation of the render's code,
 # in explain.cpp alone: the render's own translation unit (render.cpp) is the same either way. OFF builds

@@ -377,20 +377,29 @@ def part_embree(args) -> dict:
         out["build"].append({"triangles": len(mesh.faces), "tracer_seconds": bt, "embree_seconds": be,
                              "ratio": be / bt, "tracer_sah_cost": core.sah_cost, "tracer_nodes": core.bvh_nodes})
         for threads in (1, 2):
-            tt, te, hits = [], [], None
+            # Three measures of the same rays, alternating: the tracer's whole render (shading, the film and
+            # its output buffers included), its traversal alone (core.intersect_primary: the camera rays in
+            # 4 x 4 packets, closest hits, nothing else), and Embree's rtcIntersect16, which only intersects.
+            tt, ti, te, hits, t_hits = [], [], [], None, None
             for _ in range(args.repeats):
                 r = tracer.render(s, threads=threads, core=core)
                 tt.append(r.stats["seconds"])
+                q = core.intersect_primary(threads)
+                ti.append(q["seconds"])
+                t_hits = q["hits"]
                 e = embree(threads)
                 te.append(e["trace_seconds"])
                 hits = e["hits"]
-            t, e = statistics.median(tt), statistics.median(te)
+            t, i, e = statistics.median(tt), statistics.median(ti), statistics.median(te)
             rays = 1024 * 768
             out["primary"].append({"triangles": len(mesh.faces), "threads": threads, "tracer_seconds": t,
                                    "embree_seconds": e, "ratio": e / t, "tracer_mrays": rays / t / 1e6,
-                                   "embree_mrays": rays / e / 1e6, "embree_hits": hits})
-            print(f"{len(mesh.faces):>8d} triangles, {threads} thread(s): tracer {rays / t / 1e6:6.1f} Mrays/s, "
-                  f"Embree {rays / e / 1e6:6.1f} Mrays/s: {e / t:.2f}x", flush=True)
+                                   "embree_mrays": rays / e / 1e6, "embree_hits": hits,
+                                   "intersect_seconds": i, "intersect_ratio": e / i, "intersect_mrays": rays / i / 1e6,
+                                   "tracer_hits": t_hits})
+            print(f"{len(mesh.faces):>8d} triangles, {threads} thread(s): tracer {rays / t / 1e6:6.1f} Mrays/s "
+                  f"(traversal alone {rays / i / 1e6:6.1f}), Embree {rays / e / 1e6:6.1f} Mrays/s: {e / t:.2f}x "
+                  f"(traversal alone {e / i:.2f}x; hits {t_hits} and {hits})", flush=True)
         print(f"{len(mesh.faces):>8d} triangles, BVH build: tracer {bt:.3f} s, Embree {be:.3f} s: {be / bt:.2f}x",
               flush=True)
     return out
@@ -407,9 +416,10 @@ def targets(eq_rows, table, scaling, embree=None, recorder=None) -> list[dict]:
                     "met": worst["rays_per_second"] >= 25e6})
     if two:
         worst = min(two, key=lambda r: r["speedup"])
-        out.append({"target": ">= 2x Mitsuba llvm at equal spp on every canonical scene", "measured":
+        # Issue 16's goal (the moonshot is 5x); it was 2x before.
+        out.append({"target": ">= 3x Mitsuba llvm at equal spp on every canonical scene (two threads)", "measured":
                     f"worst {worst['speedup']:.2f}x ({worst['scene']}), median "
-                    f"{statistics.median(r['speedup'] for r in two):.2f}x", "met": worst["speedup"] >= 2})
+                    f"{statistics.median(r['speedup'] for r in two):.2f}x", "met": worst["speedup"] >= 3})
     if table:
         ok = [r for r in table if r["tracer_error_at_equal_time"] is not None]
         lower = sum(r["tracer_error_at_equal_time"] < r["mitsuba_error_at_equal_time"] for r in ok)
@@ -429,6 +439,14 @@ def targets(eq_rows, table, scaling, embree=None, recorder=None) -> list[dict]:
                     "measured": f"worst {worst['ratio']:.2f}x ({worst['triangles']} triangles, {worst['threads']} "
                                 f"thread(s)); " + ", ".join(f"{r['ratio']:.2f}x" for r in embree["primary"]),
                     "met": worst["ratio"] >= 1.0})
+        if all("intersect_ratio" in r for r in embree["primary"]):
+            worst = min(embree["primary"], key=lambda r: r["intersect_ratio"])
+            out.append({"target": ">= 1.0x Embree-16 on coherent primary rays, the tracer's traversal alone "
+                                  "(the like-for-like measure: neither side shades or writes a film)",
+                        "measured": f"worst {worst['intersect_ratio']:.2f}x ({worst['triangles']} triangles, "
+                                    f"{worst['threads']} thread(s)); "
+                                    + ", ".join(f"{r['intersect_ratio']:.2f}x" for r in embree["primary"]),
+                        "met": worst["intersect_ratio"] >= 1.0})
     if embree and embree.get("build"):
         big = [r for r in embree["build"] if r["triangles"] >= 90_000]
         worst = min(big, key=lambda r: r["ratio"]) if big else None

@@ -71,9 +71,13 @@ def bench_charts(bench: dict | None) -> dict:
     emb = bench.get("embree") or {}
     if emb.get("primary"):
         series = []
-        for who, key in (("tracer", "tracer_mrays"), ("Embree-16", "embree_mrays")):
+        whos = [("tracer (render)", "tracer_mrays"), ("tracer (traversal alone)", "intersect_mrays"),
+                ("Embree-16", "embree_mrays")]
+        for who, key in whos:
             for threads in (1, 2):
-                rows = [r for r in emb["primary"] if r["threads"] == threads]
+                rows = [r for r in emb["primary"] if r["threads"] == threads and key in r]
+                if not rows:  # a bench.json from before the traversal-alone measure
+                    continue
                 series.append({"label": f"{who} ({threads} thread{'s' if threads > 1 else ''})", "dash": threads == 1,
                                "x": [r["triangles"] for r in rows], "y": [r[key] for r in rows]})
         out["scaling"].append(Markup(line_chart(series, title="Primary rays against Embree 3 (rtcIntersect16)",

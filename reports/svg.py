@@ -7,7 +7,7 @@ from html import escape
 PALETTE = ["#059669", "#d97706", "#7c3aed", "#0891b2", "#db2777", "#4b5563"]
 # One colour per renderer on every chart, whatever the series is called (matched in this order).
 RENDERER_COLOURS = (("scalar", "#f97316"), ("mitsuba", "#dc2626"), ("embree", "#059669"), ("numpy", "#7c3aed"),
-                    ("tracer", "#2563eb"))
+                    ("traversal", "#0891b2"), ("tracer", "#2563eb"))  # the tracer's traversal alone: its own colour
 
 
 def colour_for(label: str, i: int) -> str:

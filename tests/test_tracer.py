@@ -356,3 +356,36 @@ def test_cli_ctrl_c_stops_cleanly_and_writes_nothing(tmp_path):
     assert proc.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     assert not out.exists()
+
+
+def _knot(n, width=96, height=72):
+    from reports.bench import primary_scene
+    s = primary_scene(n)
+    return dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=width, height=height))
+
+
+@pytest.mark.parametrize("n", [4000, 28800])
+def test_intersect_primary_hits_the_pixels_the_render_hits(n):
+    # The bench's traversal-alone measure (core.intersect_primary) must trace the render's own camera rays:
+    # one centred ray per pixel, closest hits. It hits exactly the pixels whose first hit is a shape.
+    s = _knot(n)
+    core = tracer.prepare(s)
+    r = tracer.render(s, threads=2, core=core)
+    seen = int((r.aovs["shape_id"] >= 0).sum())
+    assert 0 < seen < s.camera.width * s.camera.height
+    for threads in (1, 2, 3):
+        assert core.intersect_primary(threads)["hits"] == seen
+    with pytest.raises(ValueError):
+        core.intersect_primary(0)
+
+
+def test_bvh_is_at_least_as_good_as_the_previous_builders():
+    # The SAH cost of the tree (inner nodes 1, primitives 1) on the bench's knot: the binned builder of
+    # 6667d09 made 54.085 at 28.8k triangles; the float-record builder with 32 bins above 128 records
+    # makes 53.884 (bvh.cpp). A builder that makes a worse tree fails here before any timing shows it.
+    core = tracer.prepare(_knot(28800))
+    assert 40 < core.sah_cost <= 54.085
+    # Deterministic: the same tree every build (the subtrees built on other threads are appended in
+    # depth-first order).
+    again = tracer.prepare(_knot(28800))
+    assert (again.sah_cost, again.bvh_nodes) == (core.sah_cost, core.bvh_nodes)

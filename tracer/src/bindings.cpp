@@ -203,6 +203,19 @@ NB_MODULE(_core, m) {
              "camera"_a, "materials"_a, "lights"_a, "spheres"_a, "sphere_shape"_a, "rects"_a, "rect_shape"_a,
              "triangles"_a, "tri_shape"_a, "shape_material"_a, "width"_a, "height"_a)
         .def_ro("build_seconds", &CoreScene::build_seconds)
+        // The bench's intersect-only measure (primary.cpp): {"seconds", "hits"}.
+        .def("intersect_primary", [](const CoreScene& s, int threads) {
+            if (threads < 1 || threads > 1024) throw std::invalid_argument("threads must be 1 to 1024");
+            wt::PrimaryStats r;
+            {
+                nb::gil_scoped_release release;
+                r = wt::intersect_primary(s.data, threads);
+            }
+            nb::dict d;
+            d["seconds"] = r.seconds;
+            d["hits"] = r.hits;
+            return d;
+        }, "threads"_a)
         .def_prop_ro("bvh_nodes", [](const CoreScene& s) { return s.data.bvh.nodes.size(); })
         .def_prop_ro("primitives", [](const CoreScene& s) { return s.data.bvh.prims.size(); })
         .def_prop_ro("sah_cost", [](const CoreScene& s) { return s.data.bvh.sah_cost(); })

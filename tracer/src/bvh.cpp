@@ -2,19 +2,305 @@
 
 #include <algorithm>
 #include <array>
+#include <cstring>
 #include <thread>
 
 namespace wt {
 
 namespace {
+// The float next to f towards -inf (down) or +inf (up), for finite f: what std::nextafter gives, inline
+// (the build rounds six coordinates per primitive this way; the library call showed in its profile).
+inline float step_float(float f, bool up) {
+    if (f == 0.0f) return up ? std::numeric_limits<float>::denorm_min() : -std::numeric_limits<float>::denorm_min();
+    uint32_t b;
+    std::memcpy(&b, &f, 4);
+    b += ((f > 0.0f) == up) ? 1 : uint32_t(-1);  // away from zero, or towards it
+    std::memcpy(&f, &b, 4);
+    return f;
+}
 float round_down(double x) {
     float f = static_cast<float>(x);
-    return static_cast<double>(f) > x ? std::nextafter(f, -std::numeric_limits<float>::infinity()) : f;
+    return static_cast<double>(f) > x ? step_float(f, false) : f;  // an infinite f is never above x
 }
 float round_up(double x) {
     float f = static_cast<float>(x);
-    return static_cast<double>(f) < x ? std::nextafter(f, std::numeric_limits<float>::infinity()) : f;
+    return static_cast<double>(f) < x ? step_float(f, true) : f;
 }
+
+// Four floats (GCC vector extensions: SSE on x86, NEON elsewhere); lanes 0-2 are x, y, z.
+typedef float F4 __attribute__((vector_size(16)));
+typedef int32_t I4 __attribute__((vector_size(16)));
+inline F4 min4(F4 a, F4 b) { return a < b ? a : b; }
+inline F4 max4(F4 a, F4 b) { return a > b ? a : b; }
+constexpr float kFInf = std::numeric_limits<float>::infinity();
+
+struct Box4 {  // a float box being grown (lane 3 is not used)
+    F4 lo = {kFInf, kFInf, kFInf, kFInf}, hi = {-kFInf, -kFInf, -kFInf, -kFInf};
+    void grow(F4 l, F4 h) { lo = min4(lo, l); hi = max4(hi, h); }
+    void grow(const Box4& b) { grow(b.lo, b.hi); }
+    double area() const {
+        const double x = double(hi[0]) - lo[0], y = double(hi[1]) - lo[1], z = double(hi[2]) - lo[2];
+        return x < 0 ? 0.0 : 2 * (x * y + y * z + z * x);
+    }
+};
+
+// What the build sorts: a primitive's box in single precision, rounded outwards from its padded double box,
+// and its index. A node's box is the union of its records' boxes: the same float box as the double union
+// rounded outwards (rounding is monotone). 32 bytes: the partition moves whole records.
+struct alignas(32) PrimRef {
+    F4 lo;  // lane 3: the primitive's index (bits)
+    F4 hi;
+    uint32_t id() const { uint32_t i; std::memcpy(&i, reinterpret_cast<const char*>(&lo) + 12, 4); return i; }
+};
+
+constexpr int kBins = 32;          // bins per axis of a large node (half as many below kFineMin records)
+constexpr uint32_t kFineMin = 128;
+
+struct Bins {  // per axis and bin: the box of the records in it and their count; only [0, nb) is cleared
+    F4 lo[3][kBins], hi[3][kBins];
+    uint32_t n[3][kBins];
+    unsigned used[3];  // the non-empty bins of each axis, as bits
+    void clear(int nb) {
+        for (int a = 0; a < 3; ++a) {
+            for (int b = 0; b < nb; ++b) {
+                lo[a][b] = F4{kFInf, kFInf, kFInf, kFInf};
+                hi[a][b] = -lo[a][b];
+                n[a][b] = 0;
+            }
+            used[a] = 0;
+        }
+    }
+    void add(const PrimRef& r, I4 k) {
+        for (int a = 0; a < 3; ++a) {
+            lo[a][k[a]] = min4(lo[a][k[a]], r.lo);
+            hi[a][k[a]] = max4(hi[a][k[a]], r.hi);
+            n[a][k[a]]++;
+            used[a] |= 1u << k[a];
+        }
+    }
+    void merge(const Bins& o, int nb) {
+        for (int a = 0; a < 3; ++a) {
+            for (int b = 0; b < nb; ++b) {
+                lo[a][b] = min4(lo[a][b], o.lo[a][b]);
+                hi[a][b] = max4(hi[a][b], o.hi[a][b]);
+                n[a][b] += o.n[a][b];
+            }
+            used[a] |= o.used[a];
+        }
+    }
+};
+
+struct BuildOut {  // a subtree under construction: its nodes, depth-first
+    std::vector<BvhNode> nodes;
+};
+
+constexpr uint32_t kLeafMax = 4;
+constexpr uint32_t kParallelMin = 4096;  // smaller subtrees are built on the thread that reaches them
+
+// Runs f(k, lo, hi) over [0, n) in at most ``parts`` about equal chunks k, on as many threads (this one
+// included).
+template <class F>
+void parallel_for(uint32_t n, unsigned parts, uint32_t min_chunk, const F& f) {
+    parts = static_cast<unsigned>(std::min<uint64_t>(parts, std::max<uint32_t>(1, n / min_chunk)));
+    auto chunk = [&](unsigned k) { f(k, uint32_t(uint64_t(n) * k / parts), uint32_t(uint64_t(n) * (k + 1) / parts)); };
+    std::vector<std::thread> pool;
+    for (unsigned k = 1; k < parts; ++k) pool.emplace_back(chunk, k);
+    chunk(0);
+    for (auto& t : pool) t.join();
+}
+
+// The binned-SAH builder. Each call knows its range's box and centroid box (the parent's partition
+// gathered them), so a node costs one binning pass and one partition pass over its records.
+class Builder {
+public:
+    Builder(const Buffer<Prim>& prims, Buffer<PrimRef>& refs, bool all_triangles)
+        : prims_(prims), refs_(refs), all_triangles_(all_triangles) {}
+
+    uint32_t build(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, BuildOut& out, int depth,
+                   int par);
+
+private:
+    const Buffer<Prim>& prims_;
+    Buffer<PrimRef>& refs_;
+    bool all_triangles_;
+
+    // Twice a record's centre: binning only compares centres with each other.
+    static F4 centre2(const PrimRef& r) { return r.lo + r.hi; }
+    void bounds(uint32_t begin, uint32_t end, Box4& box, Box4& cbox) const {
+        for (uint32_t i = begin; i < end; ++i) {
+            box.grow(refs_[i].lo, refs_[i].hi);
+            const F4 c = centre2(refs_[i]);
+            cbox.grow(c, c);
+        }
+    }
+    // A leaf's prims are its records' [begin, end): the records end in leaf order (each node's children
+    // split its range), so Bvh::build gathers the prims in that order afterwards, on every thread.
+    uint32_t leaf(uint32_t begin, uint32_t end, BuildOut& out, uint32_t node_index) const {
+        BvhNode& nd = out.nodes[node_index];
+        nd.first = begin;
+        nd.count = static_cast<uint16_t>(end - begin);
+        bool only = true;
+        if (!all_triangles_)
+            for (uint32_t i = begin; i < end; ++i) only = only && prims_[refs_[i].id()].kind == PrimKind::Triangle;
+        nd.triangles_only = only;
+        return node_index;
+    }
+    uint32_t children(uint32_t begin, uint32_t mid, uint32_t end, const Box4 (&box)[2], const Box4 (&cbox)[2],
+                      BuildOut& out, int depth, int par);
+};
+
+// Builds the two children of a node: the first here, the second on another thread while ``par`` > 0 and
+// the node is large (a subtree is built into its own buffers and appended: the same depth-first layout,
+// so the same tree as a serial build, whatever the number of threads). Returns the second child's index.
+uint32_t Builder::children(uint32_t begin, uint32_t mid, uint32_t end, const Box4 (&box)[2], const Box4 (&cbox)[2],
+                           BuildOut& out, int depth, int par) {
+    if (par > 0 && end - begin >= kParallelMin) {
+        BuildOut right;
+        right.nodes.reserve(2 * (end - mid));
+        std::thread worker([&] { build(mid, end, box[1], cbox[1], right, depth + 1, par - 1); });
+        build(begin, mid, box[0], cbox[0], out, depth + 1, par - 1);
+        worker.join();
+        const uint32_t second = static_cast<uint32_t>(out.nodes.size());
+        for (BvhNode nd : right.nodes) {
+            nd.first += nd.count ? 0 : second;  // leaves index the records, which are shared
+            out.nodes.push_back(nd);
+        }
+        return second;
+    }
+    build(begin, mid, box[0], cbox[0], out, depth + 1, 0);
+    return build(mid, end, box[1], cbox[1], out, depth + 1, 0);
+}
+
+uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, BuildOut& out, int depth,
+                        int par) {
+    const uint32_t node_index = static_cast<uint32_t>(out.nodes.size());
+    out.nodes.push_back(BvhNode{});
+    {
+        BvhNode& nd = out.nodes.back();
+        for (int a = 0; a < 3; ++a) { nd.lo[a] = box.lo[a]; nd.hi[a] = box.hi[a]; }
+        nd.count = 0;
+    }
+    const uint32_t count = end - begin;
+    if (count <= 1) return leaf(begin, end, out, node_index);
+
+    auto split_at = [&](uint32_t mid, int axis) {
+        Box4 b[2], c[2];
+        bounds(begin, mid, b[0], c[0]);
+        bounds(mid, end, b[1], c[1]);
+        const uint32_t second = children(begin, mid, end, b, c, out, depth, par);
+        BvhNode& nd = out.nodes[node_index];
+        nd.first = second;
+        nd.count = 0;
+        nd.axis = static_cast<uint8_t>(axis);
+        return node_index;
+    };
+    const F4 ext = cbox.hi - cbox.lo;
+    if (depth >= kMedianDepth) {  // a degenerate input: split at the median of the widest centroid axis
+        const int axis = ext[0] >= ext[1] && ext[0] >= ext[2] ? 0 : (ext[1] >= ext[2] ? 1 : 2);
+        const uint32_t mid = begin + count / 2;
+        std::nth_element(refs_.begin() + begin, refs_.begin() + mid, refs_.begin() + end,
+                         [&](const PrimRef& a, const PrimRef& b) { return centre2(a)[axis] < centre2(b)[axis]; });
+        return split_at(mid, axis);
+    }
+
+    // Binned SAH over the centroid box, the three axes binned together. A record's bin on each axis is one
+    // vector expression, evaluated the same way by the binning and by the partition.
+    // 32 bins where a node is large, 16 below: the finer bins find better splits (SAH cost 59.87 against
+    // 60.37 on the bench's 100k-triangle knot); small nodes fill few bins either way and pay per bin.
+    const int nb = count >= kFineMin ? kBins : kBins / 2;
+    bool ok[3];
+    F4 scale;
+    for (int a = 0; a < 3; ++a) {
+        ok[a] = ext[a] > 0;
+        scale[a] = ok[a] ? nb * (1 - 1.0f / (1 << 20)) / ext[a] : 0.0f;
+    }
+    scale[3] = 0;
+    const F4 clo = cbox.lo;
+    const I4 top = {nb - 1, nb - 1, nb - 1, nb - 1}, zero = {0, 0, 0, 0};
+    auto bin_of = [&](const PrimRef& r) {
+        I4 k = __builtin_convertvector((centre2(r) - clo) * scale, I4);
+        k = k < zero ? zero : k;
+        return k > top ? top : k;
+    };
+    Bins bins, bins2;
+    bins.clear(nb);
+    uint32_t i0 = begin;
+    if (count >= 256) {
+        // Neighbouring records mostly fall in the same bins: two sets of bins, alternating, halve the
+        // chains of updates of one bin (each waits for the last one's store).
+        bins2.clear(nb);
+        for (; i0 + 1 < end; i0 += 2) {
+            bins.add(refs_[i0], bin_of(refs_[i0]));
+            bins2.add(refs_[i0 + 1], bin_of(refs_[i0 + 1]));
+        }
+        bins.merge(bins2, nb);
+    }
+    for (; i0 < end; ++i0) bins.add(refs_[i0], bin_of(refs_[i0]));
+    // The sweep visits the non-empty bins alone (most nodes are small, and a small node fills few of its
+    // bins): every split between two consecutive non-empty bins cuts the same records, and the first of
+    // them (the one a sweep over all bins would keep) lies just after the left one.
+    double best_cost = std::numeric_limits<double>::infinity();
+    int best_axis = -1, best_split = 0;
+    for (int axis = 0; axis < 3; ++axis) {
+        if (!ok[axis] || __builtin_popcount(bins.used[axis]) < 2) continue;
+        int idx[kBins], m = 0;
+        for (unsigned bits = bins.used[axis]; bits; bits &= bits - 1) idx[m++] = __builtin_ctz(bits);
+        double right_area[kBins];  // right_area[q]: the union of bins idx[q..m)
+        uint32_t right_n[kBins];
+        Box4 acc;
+        uint32_t accn = 0;
+        for (int q = m - 1; q > 0; --q) {
+            acc.grow(bins.lo[axis][idx[q]], bins.hi[axis][idx[q]]);
+            accn += bins.n[axis][idx[q]];
+            right_area[q] = acc.area();
+            right_n[q] = accn;
+        }
+        Box4 left;
+        uint32_t leftn = 0;
+        for (int q = 1; q < m; ++q) {
+            left.grow(bins.lo[axis][idx[q - 1]], bins.hi[axis][idx[q - 1]]);
+            leftn += bins.n[axis][idx[q - 1]];
+            const double cost = left.area() * leftn + right_area[q] * right_n[q];
+            if (cost < best_cost) { best_cost = cost; best_axis = axis; best_split = idx[q - 1] + 1; }
+        }
+    }
+    // Traversal cost 1 against one intersection per primitive: small nodes stop when a split does not pay.
+    const double leaf_cost = box.area() * count;
+    if (best_axis < 0) {
+        if (count <= 16) return leaf(begin, end, out, node_index);  // coincident centroids: a small leaf,
+        return split_at(begin + count / 2, 0);                      // else halve the list
+    }
+    if (count <= kLeafMax && best_cost + box.area() >= leaf_cost) return leaf(begin, end, out, node_index);
+
+    // Partition in place (two cursors), gathering both children's boxes and centroid boxes on the way.
+    Box4 cb[2], cc[2];
+    uint32_t i = begin, j = end;
+    const int ax = best_axis, sp = best_split;
+    while (true) {
+        while (i < j && bin_of(refs_[i])[ax] < sp) {
+            cb[0].grow(refs_[i].lo, refs_[i].hi);
+            const F4 c = centre2(refs_[i]);
+            cc[0].grow(c, c);
+            ++i;
+        }
+        while (i < j && !(bin_of(refs_[j - 1])[ax] < sp)) {
+            cb[1].grow(refs_[j - 1].lo, refs_[j - 1].hi);
+            const F4 c = centre2(refs_[j - 1]);
+            cc[1].grow(c, c);
+            --j;
+        }
+        if (i >= j) break;
+        std::swap(refs_[i], refs_[j - 1]);  // both now belong where they stand: the loops above take them
+    }
+    if (i == begin || i == end) return split_at(begin + count / 2, best_axis);
+    const uint32_t second = children(begin, i, end, cb, cc, out, depth, par);
+    BvhNode& nd = out.nodes[node_index];
+    nd.first = second;
+    nd.count = 0;
+    nd.axis = static_cast<uint8_t>(best_axis);
+    return node_index;
+}
+
 }  // namespace
 
 void BvhNode::set_box(const Aabb& b) {
@@ -53,190 +339,57 @@ Aabb Bvh::bounds(const Prim& p) const {
 }
 
 void Bvh::build() {
-    triangle_normals.resize(triangles.size());
-    for (size_t i = 0; i < triangles.size(); ++i)
-        triangle_normals[i] = normalize(cross(triangles[i].e1, triangles[i].e2));
     const uint32_t n = static_cast<uint32_t>(prims.size());
-    // The build partitions these records themselves (not indices into arrays of boxes), so every pass
-    // reads memory in order: on a million triangles the indirection was a cache miss per primitive.
-    std::vector<PrimRef> refs(n);
-    for (uint32_t i = 0; i < n; ++i) {
-        refs[i].box = bounds(prims[i]);
-        refs[i].c = refs[i].box.centre();
-        refs[i].id = i;
-    }
     BuildOut out;
-    out.nodes.reserve(n ? 2 * n : 1);
-    out.prims.reserve(n);
     if (n == 0) {
         out.nodes.push_back(BvhNode{});
         out.nodes.back().count = 0;
         out.nodes.back().set_box(Aabb{});  // empty: no ray enters it
+        nodes.swap(out.nodes);
     } else {
+        Buffer<PrimRef> refs(n);
         const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
+        std::vector<std::array<Box4, 2>> part_bounds(hw);  // per chunk: box, centroid box
+        parallel_for(n, hw, 16384, [&](unsigned k, uint32_t lo, uint32_t hi) {
+            Box4 box, cbox;
+            for (uint32_t i = lo; i < hi; ++i) {
+                const Aabb b = bounds(prims[i]);
+                PrimRef& r = refs[i];
+                for (int a = 0; a < 3; ++a) { r.lo[a] = round_down(b.lo[a]); r.hi[a] = round_up(b.hi[a]); }
+                std::memcpy(reinterpret_cast<char*>(&r.lo) + 12, &i, 4);
+                r.hi[3] = 0;
+                box.grow(r.lo, r.hi);
+                const F4 c = r.lo + r.hi;
+                cbox.grow(c, c);
+            }
+            part_bounds[k] = {box, cbox};
+        });
+        Box4 box, cbox;
+        for (const auto& pb : part_bounds) { box.grow(pb[0]); cbox.grow(pb[1]); }
+        out.nodes.reserve(2 * size_t(n));
         int par = 0;  // levels whose second subtree is built on a thread of its own: about 2 per core
         while ((1u << par) < 2 * hw && par < 6) ++par;
-        build_rec(refs, 0, n, out, 0, par);
-    }
-    nodes.swap(out.nodes);
-    prims.swap(out.prims);
-    // Store the triangles at their prims' indices (leaf order; the slots of other prims stay unused), so
-    // that a leaf's triangles are neighbours in memory and the traversal reads them without going through
-    // the prim: on a million-triangle mesh each indirection was one more cache miss per leaf.
-    std::vector<Triangle> tris(triangles.empty() ? 0 : prims.size(), Triangle{});
-    std::vector<Vec3> normals(tris.size(), Vec3{0, 0, 1});
-    for (uint32_t i = 0; i < prims.size(); ++i) {
-        Prim& p = prims[i];
-        if (p.kind != PrimKind::Triangle) continue;
-        tris[i] = triangles[p.index];
-        normals[i] = triangle_normals[p.index];
-        p.index = i;
-    }
-    triangles.swap(tris);
-    triangle_normals.swap(normals);
-}
-
-// Appends the subtree ``sub`` (built on its own, indices local to it) after ``out``'s nodes and prims.
-static void append_subtree(BuildOut& out, const BuildOut& sub) {
-    const uint32_t node_offset = static_cast<uint32_t>(out.nodes.size());
-    const uint32_t prim_offset = static_cast<uint32_t>(out.prims.size());
-    for (BvhNode nd : sub.nodes) {
-        nd.first += nd.count ? prim_offset : node_offset;
-        out.nodes.push_back(nd);
-    }
-    out.prims.insert(out.prims.end(), sub.prims.begin(), sub.prims.end());
-}
-
-// Builds the two children of a node: the first here, the second on another thread while ``par`` > 0 and
-// the node is large (a subtree is built into its own buffers and appended: the same depth-first layout,
-// so the same tree as a serial build, whatever the number of threads). Returns the second child's index.
-uint32_t Bvh::build_children(std::vector<PrimRef>& refs, uint32_t begin, uint32_t mid, uint32_t end, BuildOut& out,
-                             int depth, int par) {
-    constexpr uint32_t kParallelMin = 4096;
-    if (par > 0 && end - begin >= kParallelMin) {
-        BuildOut right;
-        right.nodes.reserve(2 * (end - mid));
-        right.prims.reserve(end - mid);
-        std::thread worker([&] { build_rec(refs, mid, end, right, depth + 1, par - 1); });
-        build_rec(refs, begin, mid, out, depth + 1, par - 1);
-        worker.join();
-        const uint32_t second = static_cast<uint32_t>(out.nodes.size());
-        append_subtree(out, right);
-        return second;
-    }
-    build_rec(refs, begin, mid, out, depth + 1, 0);
-    return build_rec(refs, mid, end, out, depth + 1, 0);
-}
-
-uint32_t Bvh::build_rec(std::vector<PrimRef>& refs, uint32_t begin, uint32_t end, BuildOut& out, int depth,
-                        int par) {
-    constexpr int kBins = 16;
-    constexpr uint32_t kLeafMax = 4;
-    std::vector<BvhNode>& nodes = out.nodes;
-    const uint32_t node_index = static_cast<uint32_t>(nodes.size());
-    nodes.push_back(BvhNode{});
-    nodes.back().count = 0;
-    Aabb box, cbox;
-    for (uint32_t i = begin; i < end; ++i) {
-        box.grow(refs[i].box);
-        cbox.grow(refs[i].c);
-    }
-    nodes[node_index].set_box(box);
-    const uint32_t count = end - begin;
-
-    auto make_leaf = [&]() {
-        nodes[node_index].first = static_cast<uint32_t>(out.prims.size());
-        nodes[node_index].count = static_cast<uint16_t>(count);
-        bool only = true;
-        for (uint32_t i = begin; i < end; ++i) {
-            out.prims.push_back(prims[refs[i].id]);
-            only = only && out.prims.back().kind == PrimKind::Triangle;
-        }
-        nodes[node_index].triangles_only = only;
-        return node_index;
-    };
-    if (count <= 1) return make_leaf();
-    if (depth >= kMedianDepth) {  // a degenerate input: split at the median of the widest centroid axis
-        Vec3 e = cbox.hi - cbox.lo;
-        const int axis = e.x >= e.y && e.x >= e.z ? 0 : (e.y >= e.z ? 1 : 2);
-        const uint32_t mid = begin + count / 2;
-        std::nth_element(refs.begin() + begin, refs.begin() + mid, refs.begin() + end,
-                         [&](const PrimRef& a, const PrimRef& b) { return a.c[axis] < b.c[axis]; });
-        const uint32_t second = build_children(refs, begin, mid, end, out, depth, par);
-        nodes[node_index].first = second;
-        nodes[node_index].count = 0;
-        nodes[node_index].axis = static_cast<uint8_t>(axis);
-        return node_index;
-    }
-
-    // Binned SAH over the centroid bounds, all three axes binned in one pass over the primitives.
-    double lo3[3], ext3[3];
-    bool ok3[3];
-    for (int axis = 0; axis < 3; ++axis) {
-        lo3[axis] = cbox.lo[axis];
-        ext3[axis] = cbox.hi[axis] - lo3[axis];
-        ok3[axis] = ext3[axis] > 0;
-    }
-    std::array<std::array<Aabb, kBins>, 3> bin_box{};
-    std::array<std::array<uint32_t, kBins>, 3> bin_n{};
-    for (uint32_t i = begin; i < end; ++i) {
-        const Aabb& b = refs[i].box;
-        for (int axis = 0; axis < 3; ++axis) {
-            if (!ok3[axis]) continue;
-            const int k = std::min(kBins - 1, static_cast<int>((refs[i].c[axis] - lo3[axis]) / ext3[axis] * kBins));
-            bin_n[axis][k]++;
-            bin_box[axis][k].grow(b);
-        }
-    }
-    double best_cost = std::numeric_limits<double>::infinity();
-    int best_axis = -1, best_split = 0;
-    for (int axis = 0; axis < 3; ++axis) {
-        if (!ok3[axis]) continue;
-        std::array<double, kBins> right_area{};
-        std::array<uint32_t, kBins> right_n{};
-        Aabb acc;
-        uint32_t accn = 0;
-        for (int b = kBins - 1; b > 0; --b) {
-            acc.grow(bin_box[axis][b]);
-            accn += bin_n[axis][b];
-            right_area[b] = acc.area();
-            right_n[b] = accn;
-        }
-        Aabb left;
-        uint32_t leftn = 0;
-        for (int sp = 1; sp < kBins; ++sp) {
-            left.grow(bin_box[axis][sp - 1]);
-            leftn += bin_n[axis][sp - 1];
-            if (leftn == 0 || right_n[sp] == 0) continue;
-            double cost = left.area() * leftn + right_area[sp] * right_n[sp];
-            if (cost < best_cost) { best_cost = cost; best_axis = axis; best_split = sp; }
-        }
-    }
-    // Traversal cost 1 against one intersection per primitive: small nodes stop when a split does not pay.
-    const double leaf_cost = box.area() * count;
-    if (best_axis < 0) {
-        if (count <= 16) return make_leaf();  // coincident centroids: a small leaf, else halve the list
-    } else if (count <= kLeafMax && best_cost + box.area() >= leaf_cost) {
-        return make_leaf();
-    }
-    uint32_t mid;
-    if (best_axis >= 0) {
-        double lo = lo3[best_axis], ext = ext3[best_axis];
-        auto it = std::partition(refs.begin() + begin, refs.begin() + end, [&](const PrimRef& r) {
-            int b = std::min(kBins - 1, static_cast<int>((r.c[best_axis] - lo) / ext * kBins));
-            return b < best_split;
+        const bool all_triangles = triangles.size() == n;
+        Builder(prims, refs, all_triangles).build(0, n, box, cbox, out, 0, par);
+        nodes.swap(out.nodes);
+        // The prims in leaf order, and the triangles at their prims' indices (the slots of other prims stay
+        // unused), so that a leaf's triangles are neighbours in memory and the traversal reads them without
+        // going through the prim: on a million-triangle mesh each indirection was one more cache miss.
+        Buffer<Prim> ordered(n);
+        Buffer<Triangle> tris(triangles.empty() ? 0 : n);
+        parallel_for(n, hw, 16384, [&](unsigned, uint32_t lo, uint32_t hi) {
+            for (uint32_t i = lo; i < hi; ++i) {
+                Prim p = prims[refs[i].id()];
+                if (!tris.empty()) {
+                    tris[i] = p.kind == PrimKind::Triangle ? triangles[p.index] : Triangle{};
+                    if (p.kind == PrimKind::Triangle) p.index = i;
+                }
+                ordered[i] = p;
+            }
         });
-        mid = static_cast<uint32_t>(it - refs.begin());
-    } else {  // all centroids coincide: split the list in half
-        mid = begin + count / 2;
-        best_axis = 0;
+        prims.swap(ordered);
+        triangles.swap(tris);
     }
-    if (mid == begin || mid == end) mid = begin + count / 2;
-    const uint32_t second = build_children(refs, begin, mid, end, out, depth, par);
-    nodes[node_index].first = second;
-    nodes[node_index].count = 0;
-    nodes[node_index].axis = static_cast<uint8_t>(best_axis);
-    return node_index;
 }
 
 double Bvh::sah_cost() const {

@@ -1,6 +1,9 @@
 // A bounding volume hierarchy over all primitives (spheres, rectangles, triangles), built with the
 // binned surface-area heuristic and flattened depth-first for traversal.
 #pragma once
+#include <memory>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "geometry.h"
@@ -31,34 +34,37 @@ struct alignas(32) BvhNode {
     void set_box(const Aabb& b);
 };
 
-struct PrimRef {  // what the build sorts: a primitive's box, its centre and its index
-    Aabb box;
-    Vec3 c;
-    uint32_t id;
+// A std::vector whose resize leaves new elements default-initialised (unwritten, for these plain
+// structs): the build writes every element itself, and zeroing its 100 MB first showed in its profile.
+template <class T>
+struct NoInitAllocator : std::allocator<T> {
+    template <class U>
+    struct rebind { using other = NoInitAllocator<U>; };
+    NoInitAllocator() = default;
+    template <class U>
+    NoInitAllocator(const NoInitAllocator<U>&) noexcept {}
+    template <class U>
+    void construct(U* p) noexcept(std::is_nothrow_default_constructible<U>::value) { ::new (static_cast<void*>(p)) U; }
+    template <class U, class... A>
+    void construct(U* p, A&&... a) { ::new (static_cast<void*>(p)) U(std::forward<A>(a)...); }
 };
-
-struct BuildOut {  // a subtree under construction: its nodes (depth-first) and its prims in leaf order
-    std::vector<BvhNode> nodes;
-    std::vector<Prim> prims;
-};
+template <class T>
+using Buffer = std::vector<T, NoInitAllocator<T>>;
 
 class Bvh {
 public:
     std::vector<Sphere> spheres;
     std::vector<Rect> rects;
-    std::vector<Triangle> triangles;  // after build(): indexed by prim, so a leaf's triangles are
-    std::vector<Vec3> triangle_normals;  // its prims' slots (unit normals: shading needs one per hit)
-    std::vector<Prim> prims;  // reordered by the build
+    Buffer<Triangle> triangles;  // after build(): indexed by prim, so a leaf's triangles are its prims' slots
+    Buffer<Prim> prims;  // reordered by the build
     std::vector<BvhNode> nodes;
 
     void build();  // traversal is in packet.cpp: rays are always traced in packets
     double sah_cost() const;  // the tree's surface-area cost (inner nodes 1, primitives 1), for the bench
-    Aabb bounds(const Prim& p) const;
-
-private:
-    uint32_t build_rec(std::vector<PrimRef>& refs, uint32_t begin, uint32_t end, BuildOut& out, int depth, int par);
-    uint32_t build_children(std::vector<PrimRef>& refs, uint32_t begin, uint32_t mid, uint32_t end, BuildOut& out,
-                            int depth, int par);
+    Aabb bounds(const Prim& p) const;  // padded by a few ulps (bvh.cpp)
+    // The unit normal of triangle i, made when a hit is shaded: storing one per triangle cost the build
+    // 24 bytes of fresh memory per triangle, more than computing it per shaded packet costs the render.
+    Vec3 triangle_normal(uint32_t i) const { return normalize(cross(triangles[i].e1, triangles[i].e2)); }
 };
 
 }  // namespace wt

@@ -83,6 +83,8 @@ struct RayCounts {
 
 // Output buffers owned by the caller, each of a window of the image (the whole image for a render, one
 // pixel for explain): pixel (x, y) is at (y - y0) * w + (x - x0), times 3 for colours.
+// Every buffer but image, shape_id and material must come zero-filled: zeros are not written to them
+// (tile.h, write_tile), which saves the memory traffic (and first-touch faults) of planes that stay zero.
 struct Outputs {
     int x0 = 0, y0 = 0, w = 0, h = 0;
     float* image;
@@ -149,5 +151,13 @@ bool render(const SceneData& scene, const Outputs& out, Control& control, RayCou
 // Traces one camera sample of pixel (x, y) with the render's own code, recording its ray tree. False when
 // the core was built without the recorder (TRACER_RECORDER=OFF).
 bool explain(const SceneData& scene, Recording& rec);
+
+// For the bench (primary.cpp): closest hits of one centred camera ray per pixel, in 4 x 4 packets, and
+// nothing else; the seconds it took and the rays that hit.
+struct PrimaryStats {
+    double seconds;
+    int64_t hits;
+};
+PrimaryStats intersect_primary(const SceneData& scene, int threads);
 
 }  // namespace wt

@@ -154,7 +154,10 @@ struct TileTracer {
         // Squares are counted from the rectangle's (-u, -v) corner; that corner's square has albedo0. The
         // parity is taken in double: a tiny square makes indices far beyond any integer type.
         const double i = std::floor((a + r.hu) / m.square), j = std::floor((b + r.hv) / m.square);
-        return std::fmod(std::fabs(i) + std::fabs(j), 2.0) == 1.0 ? m.albedo1 : m.albedo0;
+        // Odd (the fmod(v, 2) == 1 test, without the library call that showed in profiles of checker scenes):
+        // every step is exact for an integer v; above 2^53 every double is even, and Inf or NaN gives NaN.
+        const double v = std::fabs(i) + std::fabs(j);
+        return v - 2.0 * std::floor(v * 0.5) == 1.0 ? m.albedo1 : m.albedo0;
     }
 
     // Shades one packet at the given depth: background for misses, ambient and one shadow packet per light
@@ -193,7 +196,7 @@ struct TileTracer {
             const Prim& prim = s.bvh.prims[first];
             const Material& m = s.materials[s.shape_material[prim.shape]];
             if (prim.kind != PrimKind::Sphere && m.kind != MatKind::Checker) {
-                const Vec3 n = prim.kind == PrimKind::Rect ? s.bvh.rects[prim.index].n : s.bvh.triangle_normals[prim.index];
+                const Vec3 n = prim.kind == PrimKind::Rect ? s.bvh.rects[prim.index].n : s.bvh.triangle_normal(prim.index);
                 V3::splat(n.x, n.y, n.z).store(nx, ny, nz);
                 V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z).store(c0, c1, c2);
                 const bool is_glass = m.kind == MatKind::Glass;
@@ -232,7 +235,7 @@ struct TileTracer {
             switch (prim.kind) {
                 case PrimKind::Sphere: n = normalize(Vec3{hx[k], hy[k], hz[k]} - s.bvh.spheres[prim.index].c); break;
                 case PrimKind::Rect: n = s.bvh.rects[prim.index].n; break;
-                default: n = s.bvh.triangle_normals[prim.index]; break;
+                default: n = s.bvh.triangle_normal(prim.index); break;
             }
             nx[k] = n.x; ny[k] = n.y; nz[k] = n.z;
             Vec3 c = m.albedo0;
@@ -798,10 +801,15 @@ struct TileTracer {
         const size_t plane = out_pixels(out) * 3;
         // Multiplications by the reciprocals: twelve means and variances a pixel (the image and its three
         // components), where divisions showed up in profiles of cheap scenes.
+        // A zero is not written (variances, AOV fractions): the buffers come zero-filled (scene.h), and
+        // untouched pages of them are never faulted in (at one sample a pixel, every variance is zero).
+        auto put = [](float& dst, float v) {
+            if (v != 0.0f) dst = v;
+        };
         auto mean_var = [&](double sum, double sum2, float& mean_out, float& var_out) {
             const double mean = sum * inv_n;
             mean_out = static_cast<float>(mean);
-            var_out = static_cast<float>(std::max(0.0, sum2 - n * mean * mean) * inv_var);
+            put(var_out, static_cast<float>(std::max(0.0, sum2 - n * mean * mean) * inv_var));
         };
         for (int jj = 0; jj < npix; ++jj) {
             const size_t pix = out.index(x0 + jj % tw, y0 + jj / tw);
@@ -815,7 +823,7 @@ struct TileTracer {
                 if (!((ps.used >> q) & 1u)) {
                     continue;  // the buffers come zero-filled (scene.h): a component without light is not written
                 } else if (ps.used == 1u) {  // direct light alone: the pixel itself
-                    for (int ch = 0; ch < 3; ++ch) cm[ch] = img[ch], cv[ch] = var[ch];
+                    for (int ch = 0; ch < 3; ++ch) cm[ch] = img[ch], put(cv[ch], var[ch]);
                 } else {
                     for (int ch = 0; ch < 3; ++ch) mean_var(ps.csum[q][ch], ps.csum2[q][ch], cm[ch], cv[ch]);
                 }
@@ -825,9 +833,9 @@ struct TileTracer {
             bool overflow = false;
             for (int ch = 0; ch < 3; ++ch) overflow |= !std::isfinite(img[ch]) || !std::isfinite(var[ch]);
             counts.overflowed += overflow;
-            out.reflection[pix] = static_cast<float>(ps.refl * inv_n);
-            out.refraction[pix] = static_cast<float>(ps.refr * inv_n);
-            out.occluded[pix] = static_cast<float>(ps.occ * inv_n);
+            put(out.reflection[pix], static_cast<float>(ps.refl * inv_n));
+            put(out.refraction[pix], static_cast<float>(ps.refr * inv_n));
+            put(out.occluded[pix], static_cast<float>(ps.occ * inv_n));
         }
     }
 
