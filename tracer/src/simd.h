@@ -61,6 +61,7 @@ struct VN {
         return r; \
     }
 WT_UN(sqrt, _mm512_sqrt_pd(x))
+WT_UN(floor, _mm512_roundscale_pd(x, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC))  // std::floor's result
 // 1 / sqrt(x) within about 2 ulp, for x > 0: the 14-bit estimate and two Newton steps (14, 28, 56 bits),
 // in place of a square root and a division, which took about half the time spent making camera and
 // shadow rays (profiled on the knot).
@@ -131,6 +132,7 @@ struct VN {
 };
 template <int W> inline VN<W> sqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::sqrt(a.v[k]); return r; }
 template <int W> inline VN<W> abs(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
+template <int W> inline VN<W> floor(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::floor(a.v[k]); return r; }
 template <int W> inline VN<W> rsqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = 1.0 / std::sqrt(a.v[k]); return r; }
 template <int W> inline VN<W> min(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] < b.v[k] ? a.v[k] : b.v[k]; return r; }
 template <int W> inline VN<W> max(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] > b.v[k] ? a.v[k] : b.v[k]; return r; }

@@ -189,16 +189,29 @@ struct TileTracer {
         alignas(64) double nx[kLanes], ny[kLanes], nz[kLanes], c0[kLanes], c1[kLanes], c2[kLanes];
         alignas(64) double ior_in[kLanes], ior_out[kLanes];
         Mask diffuse = 0, mirror = 0, glass = 0, missed = 0;
-        // Every lane on one flat primitive, not a checker (most packets on meshes and walls): one lookup.
+        // Every lane on one flat primitive (most packets on meshes, walls and floors): one lookup; a
+        // checkerboard's squares for all lanes at once (the per-lane albedo_at, vectorised: the same
+        // operations, so the same albedo).
         const int32_t first = p.active ? p.prim[__builtin_ctz(p.active)] : -1;
         Mask gather = p.active;
         if (first >= 0 && (lanes_equal(p.prim, first) & p.active) == p.active) {
             const Prim& prim = s.bvh.prims[first];
             const Material& m = s.materials[s.shape_material[prim.shape]];
-            if (prim.kind != PrimKind::Sphere && m.kind != MatKind::Checker) {
+            if (prim.kind != PrimKind::Sphere && (m.kind != MatKind::Checker || prim.kind == PrimKind::Rect)) {
                 const Vec3 n = prim.kind == PrimKind::Rect ? s.bvh.rects[prim.index].n : s.bvh.triangle_normal(prim.index);
                 V3::splat(n.x, n.y, n.z).store(nx, ny, nz);
-                V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z).store(c0, c1, c2);
+                if (m.kind == MatKind::Checker) {
+                    const Rect& rc = s.bvh.rects[prim.index];
+                    const V i = floor((V::load(p.a) + V(rc.hu)) / V(m.square));
+                    const V j = floor((V::load(p.b) + V(rc.hv)) / V(m.square));
+                    const V v = abs(i) + abs(j);
+                    const Mask odd = ~(v - V(2.0) * floor(v * V(0.5)) != V(1.0));  // NaN: not odd
+                    const V3 a0 = V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z);
+                    const V3 a1 = V3::splat(m.albedo1.x, m.albedo1.y, m.albedo1.z);
+                    select(odd, a1, a0).store(c0, c1, c2);
+                } else {
+                    V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z).store(c0, c1, c2);
+                }
                 const bool is_glass = m.kind == MatKind::Glass;
                 V(is_glass ? m.ior_inside : 1.0).store(ior_in);
                 V(is_glass ? m.ior_outside : 1.0).store(ior_out);
