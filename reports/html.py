@@ -82,7 +82,7 @@ def bench_charts(bench: dict | None) -> dict:
                                "x": [r["triangles"] for r in rows], "y": [r[key] for r in rows]})
         out["scaling"].append(Markup(line_chart(series, title="Primary rays against Embree 3 (rtcIntersect16)",
                                                 xlabel="triangles", ylabel="Mrays/s", logx=True, logy=True,
-                                                width=460, height=300)))
+                                                width=560, height=300)))  # six series: a wider legend
     if emb.get("build"):
         series = [{"label": who, "x": [r["triangles"] for r in emb["build"]], "y": [r[key] for r in emb["build"]]}
                   for who, key in (("tracer BVH build", "tracer_seconds"), ("Embree build (default)", "embree_seconds"))]

@@ -118,7 +118,8 @@ def line_chart(series: list[dict], *, title: str, xlabel: str, ylabel: str, logx
             out.append(f'<circle cx="{a:.1f}" cy="{b:.1f}" r="3" fill="{colour}"><title>{escape(s["label"])}: '
                        f'{escape(xlabel)} {x:.4g}, {escape(ylabel)} {y:.4g}</title></circle>')
         ly = T + 14 + 16 * i
+        dash = ' stroke-dasharray="5 3"' if s.get("dash") else ""  # the legend's line as the series draws it
         out.append(f'<line x1="{L + pw + 10}" y1="{ly - 4}" x2="{L + pw + 28}" y2="{ly - 4}" stroke="{colour}" '
-                   f'stroke-width="2"/><text x="{L + pw + 32}" y="{ly}" font-size="10">{escape(s["label"])}</text>')
+                   f'stroke-width="2"{dash}/><text x="{L + pw + 32}" y="{ly}" font-size="10">{escape(s["label"])}</text>')
     out.append("</svg>")
     return "".join(out)

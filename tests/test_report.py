@@ -171,6 +171,13 @@ def test_charts_have_ticks_whole_legends_one_colour_per_renderer_and_hover_value
     assert colour_for("tracer (2 threads)", 0) == colour_for("tracer", 3) != colour_for("Mitsuba llvm", 0)
     assert colour_for("Mitsuba", 5) == colour_for("Mitsuba llvm", 0)
     assert svg.count("<title>") == 4 and "seconds 0.021" in svg
+    # The tracer's traversal alone (the Embree chart) is told apart from its render by colour, and a dashed
+    # series (one thread) has a dashed line in the legend too.
+    assert colour_for("tracer (traversal alone) (1 thread)", 0) != colour_for("tracer (render) (1 thread)", 0)
+    dashed = line_chart([{"label": "one", "x": [1, 2], "y": [1, 2], "dash": True},
+                         {"label": "two", "x": [1, 2], "y": [1, 3]}], title="t", xlabel="x", ylabel="y")
+    lines = re.findall(r'<line [^>]*stroke-width="2"[^>]*/><text', dashed)
+    assert len(lines) == 2 and "dasharray" in lines[0] and "dasharray" not in lines[1], lines
 
 
 def test_a_current_thorough_run_is_shown_instead_of_the_quick_one(tmp_path):
