@@ -344,10 +344,13 @@ def test_cli_ctrl_c_stops_cleanly_and_writes_nothing(tmp_path):
     import signal
     import time
     out = tmp_path / "long.exr"
+    # SIGINT as a terminal gives it: a parent started in the background (a CI runner's `cmd &`) passes it on
+    # ignored, and Python then never raises KeyboardInterrupt (seen: the render ran to its end, exit 0).
     proc = subprocess.Popen([sys.executable, "-m", "tracer", "render", str(ROOT / "scenes/canonical/mesh_knot.toml"),
                              "-o", str(out), "--spp", "4096", "--threads", "1"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert "rendering" in proc.stderr.readline()  # the render has started (it takes about a minute)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert "rendering" in proc.stderr.readline()  # the render has started (it takes 5-8 s)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     t0 = time.perf_counter()

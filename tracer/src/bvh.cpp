@@ -90,6 +90,19 @@ struct Bins {  // per axis and bin: the box of the records in it and their count
     }
 };
 
+struct Split {  // a node's best binned split: its cost, axis and first right bin, and the binning used
+    double cost = std::numeric_limits<double>::infinity();
+    int axis = -1, split = 0;  // axis -1: no split found
+    F4 clo, scale;
+    I4 top;
+    I4 bin_of(const PrimRef& r) const {
+        const I4 zero = {0, 0, 0, 0};
+        I4 k = __builtin_convertvector((r.lo + r.hi - clo) * scale, I4);
+        k = k < zero ? zero : k;
+        return k > top ? top : k;
+    }
+};
+
 struct BuildOut {  // a subtree under construction: its nodes, depth-first
     std::vector<BvhNode> nodes;
 };
@@ -147,6 +160,7 @@ private:
     }
     uint32_t children(uint32_t begin, uint32_t mid, uint32_t end, const Box4 (&box)[2], const Box4 (&cbox)[2],
                       BuildOut& out, int depth, int par);
+    Split best_split(uint32_t begin, uint32_t end, const Box4& cbox) const;
 };
 
 // Builds the two children of a node: the first here, the second on another thread while ``par`` > 0 and
@@ -169,6 +183,74 @@ uint32_t Builder::children(uint32_t begin, uint32_t mid, uint32_t end, const Box
     }
     build(begin, mid, box[0], cbox[0], out, depth + 1, 0);
     return build(mid, end, box[1], cbox[1], out, depth + 1, 0);
+}
+
+// Binned SAH over the centroid box, the three axes binned together: the best split of [begin, end). Not
+// inlined, so that the recursion's frames do not hold the bins (8 KB a level, up to kMaxBvhDepth levels).
+__attribute__((noinline)) Split Builder::best_split(uint32_t begin, uint32_t end, const Box4& cbox) const {
+    const uint32_t count = end - begin;
+    const F4 ext = cbox.hi - cbox.lo;
+    // A record's bin on each axis is one vector expression (Split::bin_of), evaluated the same way by the
+    // binning and by the partition.
+    // 32 bins where a node is large, 16 below: the finer bins find better splits (SAH cost 59.87 against
+    // 60.37 on the bench's 100k-triangle knot); small nodes fill few bins either way and pay per bin.
+    const int nb = count >= kFineMin ? kBins : kBins / 2;
+    bool ok[3];
+    F4 scale;
+    for (int a = 0; a < 3; ++a) {
+        ok[a] = ext[a] > 0;
+        scale[a] = ok[a] ? nb * (1 - 1.0f / (1 << 20)) / ext[a] : 0.0f;
+    }
+    scale[3] = 0;
+    Split out;
+    out.clo = cbox.lo;
+    out.scale = scale;
+    out.top = I4{nb - 1, nb - 1, nb - 1, nb - 1};
+    auto bin_of = [&](const PrimRef& r) { return out.bin_of(r); };
+    Bins bins, bins2;
+    bins.clear(nb);
+    uint32_t i0 = begin;
+    if (count >= 256) {
+        // Neighbouring records mostly fall in the same bins: two sets of bins, alternating, halve the
+        // chains of updates of one bin (each waits for the last one's store).
+        bins2.clear(nb);
+        for (; i0 + 1 < end; i0 += 2) {
+            bins.add(refs_[i0], bin_of(refs_[i0]));
+            bins2.add(refs_[i0 + 1], bin_of(refs_[i0 + 1]));
+        }
+        bins.merge(bins2, nb);
+    }
+    for (; i0 < end; ++i0) bins.add(refs_[i0], bin_of(refs_[i0]));
+    // The sweep visits the non-empty bins alone (most nodes are small, and a small node fills few of its
+    // bins): every split between two consecutive non-empty bins cuts the same records, and the first of
+    // them (the one a sweep over all bins would keep) lies just after the left one.
+    double& best_cost = out.cost;
+    int& best_axis = out.axis;
+    int& best_split = out.split;
+    for (int axis = 0; axis < 3; ++axis) {
+        if (!ok[axis] || __builtin_popcount(bins.used[axis]) < 2) continue;
+        int idx[kBins], m = 0;
+        for (unsigned bits = bins.used[axis]; bits; bits &= bits - 1) idx[m++] = __builtin_ctz(bits);
+        double right_area[kBins];  // right_area[q]: the union of bins idx[q..m)
+        uint32_t right_n[kBins];
+        Box4 acc;
+        uint32_t accn = 0;
+        for (int q = m - 1; q > 0; --q) {
+            acc.grow(bins.lo[axis][idx[q]], bins.hi[axis][idx[q]]);
+            accn += bins.n[axis][idx[q]];
+            right_area[q] = acc.area();
+            right_n[q] = accn;
+        }
+        Box4 left;
+        uint32_t leftn = 0;
+        for (int q = 1; q < m; ++q) {
+            left.grow(bins.lo[axis][idx[q - 1]], bins.hi[axis][idx[q - 1]]);
+            leftn += bins.n[axis][idx[q - 1]];
+            const double cost = left.area() * leftn + right_area[q] * right_n[q];
+            if (cost < best_cost) { best_cost = cost; best_axis = axis; best_split = idx[q - 1] + 1; }
+        }
+    }
+    return out;
 }
 
 uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, BuildOut& out, int depth,
@@ -203,67 +285,9 @@ uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box
         return split_at(mid, axis);
     }
 
-    // Binned SAH over the centroid box, the three axes binned together. A record's bin on each axis is one
-    // vector expression, evaluated the same way by the binning and by the partition.
-    // 32 bins where a node is large, 16 below: the finer bins find better splits (SAH cost 59.87 against
-    // 60.37 on the bench's 100k-triangle knot); small nodes fill few bins either way and pay per bin.
-    const int nb = count >= kFineMin ? kBins : kBins / 2;
-    bool ok[3];
-    F4 scale;
-    for (int a = 0; a < 3; ++a) {
-        ok[a] = ext[a] > 0;
-        scale[a] = ok[a] ? nb * (1 - 1.0f / (1 << 20)) / ext[a] : 0.0f;
-    }
-    scale[3] = 0;
-    const F4 clo = cbox.lo;
-    const I4 top = {nb - 1, nb - 1, nb - 1, nb - 1}, zero = {0, 0, 0, 0};
-    auto bin_of = [&](const PrimRef& r) {
-        I4 k = __builtin_convertvector((centre2(r) - clo) * scale, I4);
-        k = k < zero ? zero : k;
-        return k > top ? top : k;
-    };
-    Bins bins, bins2;
-    bins.clear(nb);
-    uint32_t i0 = begin;
-    if (count >= 256) {
-        // Neighbouring records mostly fall in the same bins: two sets of bins, alternating, halve the
-        // chains of updates of one bin (each waits for the last one's store).
-        bins2.clear(nb);
-        for (; i0 + 1 < end; i0 += 2) {
-            bins.add(refs_[i0], bin_of(refs_[i0]));
-            bins2.add(refs_[i0 + 1], bin_of(refs_[i0 + 1]));
-        }
-        bins.merge(bins2, nb);
-    }
-    for (; i0 < end; ++i0) bins.add(refs_[i0], bin_of(refs_[i0]));
-    // The sweep visits the non-empty bins alone (most nodes are small, and a small node fills few of its
-    // bins): every split between two consecutive non-empty bins cuts the same records, and the first of
-    // them (the one a sweep over all bins would keep) lies just after the left one.
-    double best_cost = std::numeric_limits<double>::infinity();
-    int best_axis = -1, best_split = 0;
-    for (int axis = 0; axis < 3; ++axis) {
-        if (!ok[axis] || __builtin_popcount(bins.used[axis]) < 2) continue;
-        int idx[kBins], m = 0;
-        for (unsigned bits = bins.used[axis]; bits; bits &= bits - 1) idx[m++] = __builtin_ctz(bits);
-        double right_area[kBins];  // right_area[q]: the union of bins idx[q..m)
-        uint32_t right_n[kBins];
-        Box4 acc;
-        uint32_t accn = 0;
-        for (int q = m - 1; q > 0; --q) {
-            acc.grow(bins.lo[axis][idx[q]], bins.hi[axis][idx[q]]);
-            accn += bins.n[axis][idx[q]];
-            right_area[q] = acc.area();
-            right_n[q] = accn;
-        }
-        Box4 left;
-        uint32_t leftn = 0;
-        for (int q = 1; q < m; ++q) {
-            left.grow(bins.lo[axis][idx[q - 1]], bins.hi[axis][idx[q - 1]]);
-            leftn += bins.n[axis][idx[q - 1]];
-            const double cost = left.area() * leftn + right_area[q] * right_n[q];
-            if (cost < best_cost) { best_cost = cost; best_axis = axis; best_split = idx[q - 1] + 1; }
-        }
-    }
+    const Split sp = best_split(begin, end, cbox);
+    const double best_cost = sp.cost;
+    const int best_axis = sp.axis, best_split = sp.split;
     // Traversal cost 1 against one intersection per primitive: small nodes stop when a split does not pay.
     const double leaf_cost = box.area() * count;
     if (best_axis < 0) {
@@ -275,15 +299,15 @@ uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box
     // Partition in place (two cursors), gathering both children's boxes and centroid boxes on the way.
     Box4 cb[2], cc[2];
     uint32_t i = begin, j = end;
-    const int ax = best_axis, sp = best_split;
+    auto left_side = [&](const PrimRef& r) { return sp.bin_of(r)[best_axis] < best_split; };
     while (true) {
-        while (i < j && bin_of(refs_[i])[ax] < sp) {
+        while (i < j && left_side(refs_[i])) {
             cb[0].grow(refs_[i].lo, refs_[i].hi);
             const F4 c = centre2(refs_[i]);
             cc[0].grow(c, c);
             ++i;
         }
-        while (i < j && !(bin_of(refs_[j - 1])[ax] < sp)) {
+        while (i < j && !left_side(refs_[j - 1])) {
             cb[1].grow(refs_[j - 1].lo, refs_[j - 1].hi);
             const F4 c = centre2(refs_[j - 1]);
             cc[1].grow(c, c);
