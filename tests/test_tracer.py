@@ -392,3 +392,44 @@ def test_bvh_is_at_least_as_good_as_the_previous_builders():
     # depth-first order).
     again = tracer.prepare(_knot(28800))
     assert (again.sah_cost, again.bvh_nodes) == (core.sah_cost, core.bvh_nodes)
+
+
+def test_bvh_build_fits_a_small_thread_stack(tmp_path):
+    # Triangles at exponentially spaced positions: every binned split peels off the outermost one or two, so
+    # the build goes down to kMedianDepth (48) and splits at medians below. Built from a Python thread with
+    # a 128 KiB stack (musl's default for threads): each level of the recursion must stay small (bvh.cpp
+    # keeps the bins out of the recursion's frames; with them inside, 8.3 KB a level, this test crashed).
+    # Run in a child: an overflow kills the process.
+    n = 1000
+    xs = 1.02 ** np.arange(n) * 1e-3
+    verts = [[float(x), dy, dz] for x in xs for dy, dz in ((0, 0), (1e-4, 0), (0, 1e-4))]
+    faces = [[3 * i, 3 * i + 1, 3 * i + 2] for i in range(n)]
+    path = tmp_path / "deep.toml"
+    path.write_text(textwrap.dedent("""
+        format = 1
+        [camera]
+        eye = [0.5, 0.5, 5.0]
+        look_at = [0.5, 0.0, 0.0]
+        fov_y = 40.0
+        width = 32
+        height = 24
+        [materials.w]
+        type = "diffuse"
+        albedo = [0.5, 0.5, 0.5]
+        [[shapes]]
+        type = "mesh"
+        material = "w"
+    """) + f"vertices = {verts}\nfaces = {faces}\n")
+    code = textwrap.dedent(f"""
+        STACK = {128 * 1024}
+        import threading, scenes, tracer
+        s = scenes.load({str(path)!r})
+        out = {{}}
+        threading.stack_size(STACK)
+        t = threading.Thread(target=lambda: out.update(nodes=tracer.prepare(s).bvh_nodes))
+        t.start(); t.join()
+        print(out["nodes"])
+    """)
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, (r.returncode, r.stderr[-500:])
+    assert int(r.stdout) >= 2 * n // 4  # a whole tree was built
