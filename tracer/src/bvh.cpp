@@ -265,16 +265,20 @@ uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box
     const uint32_t count = end - begin;
     if (count <= 1) return leaf(begin, end, out, node_index);
 
-    auto split_at = [&](uint32_t mid, int axis) {
-        Box4 b[2], c[2];
-        bounds(begin, mid, b[0], c[0]);
-        bounds(mid, end, b[1], c[1]);
+    // The node becomes an inner node over [begin, mid) and [mid, end), whose boxes are b and c.
+    auto inner = [&](uint32_t mid, const Box4 (&b)[2], const Box4 (&c)[2], int axis) {
         const uint32_t second = children(begin, mid, end, b, c, out, depth, par);
         BvhNode& nd = out.nodes[node_index];
         nd.first = second;
         nd.count = 0;
         nd.axis = static_cast<uint8_t>(axis);
         return node_index;
+    };
+    auto split_at = [&](uint32_t mid, int axis) {  // a split whose children's boxes are still to gather
+        Box4 b[2], c[2];
+        bounds(begin, mid, b[0], c[0]);
+        bounds(mid, end, b[1], c[1]);
+        return inner(mid, b, c, axis);
     };
     const F4 ext = cbox.hi - cbox.lo;
     if (depth >= kMedianDepth) {  // a degenerate input: split at the median of the widest centroid axis
@@ -317,12 +321,7 @@ uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box
         std::swap(refs_[i], refs_[j - 1]);  // both now belong where they stand: the loops above take them
     }
     if (i == begin || i == end) return split_at(begin + count / 2, best_axis);
-    const uint32_t second = children(begin, i, end, cb, cc, out, depth, par);
-    BvhNode& nd = out.nodes[node_index];
-    nd.first = second;
-    nd.count = 0;
-    nd.axis = static_cast<uint8_t>(best_axis);
-    return node_index;
+    return inner(i, cb, cc, best_axis);
 }
 
 }  // namespace
