@@ -394,38 +394,26 @@ def test_bvh_is_at_least_as_good_as_the_previous_builders():
     assert (again.sah_cost, again.bvh_nodes) == (core.sah_cost, core.bvh_nodes)
 
 
-def test_bvh_build_fits_a_small_thread_stack(tmp_path):
+def test_bvh_build_fits_a_small_thread_stack():
     # Triangles at exponentially spaced positions: every binned split peels off the outermost one or two, so
     # the build goes down to kMedianDepth (48) and splits at medians below. Built from a Python thread with
     # a 128 KiB stack (musl's default for threads): each level of the recursion must stay small (bvh.cpp
     # keeps the bins out of the recursion's frames; with them inside, 8.3 KB a level, this test crashed).
     # Run in a child: an overflow kills the process.
     n = 1000
-    xs = 1.02 ** np.arange(n) * 1e-3
-    verts = [[float(x), dy, dz] for x in xs for dy, dz in ((0, 0), (1e-4, 0), (0, 1e-4))]
-    faces = [[3 * i, 3 * i + 1, 3 * i + 2] for i in range(n)]
-    path = tmp_path / "deep.toml"
-    path.write_text(textwrap.dedent("""
-        format = 1
-        [camera]
-        eye = [0.5, 0.5, 5.0]
-        look_at = [0.5, 0.0, 0.0]
-        fov_y = 40.0
-        width = 32
-        height = 24
-        [materials.w]
-        type = "diffuse"
-        albedo = [0.5, 0.5, 0.5]
-        [[shapes]]
-        type = "mesh"
-        material = "w"
-    """) + f"vertices = {verts}\nfaces = {faces}\n")
     code = textwrap.dedent(f"""
-        STACK = {128 * 1024}
-        import threading, scenes, tracer
-        s = scenes.load({str(path)!r})
+        import dataclasses, threading
+        import numpy as np, tracer
+        from reports.bench import primary_scene
+        from scenes.model import Mesh
+        x = 1.02 ** np.arange({n}) * 1e-3
+        v = np.stack([np.stack([x, 0 * x, 0 * x], 1), np.stack([x, 0 * x + 1e-4, 0 * x], 1),
+                      np.stack([x, 0 * x, 0 * x + 1e-4], 1)], 1).reshape(-1, 3)
+        f = np.arange(3 * {n}, dtype=np.int32).reshape(-1, 3)
+        s = primary_scene(4000)
+        s = dataclasses.replace(s, shapes=(Mesh(material=s.shapes[0].material, vertices=v, faces=f, source="x"),))
         out = {{}}
-        threading.stack_size(STACK)
+        threading.stack_size({128 * 1024})
         t = threading.Thread(target=lambda: out.update(nodes=tracer.prepare(s).bvh_nodes))
         t.start(); t.join()
         print(out["nodes"])

@@ -7,8 +7,7 @@
 #include <thread>
 #include <vector>
 
-#include "packet.h"
-#include "scene.h"
+#include "camera.h"
 
 namespace wt {
 
@@ -21,7 +20,6 @@ PrimaryStats intersect_primary(const SceneData& s, int threads) {
     auto work = [&]() {
         alignas(64) Packet p;
         alignas(64) double px[kLanes], py[kLanes];
-        const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
         int64_t local = 0;
         for (int tile; (tile = next.fetch_add(1, std::memory_order_relaxed)) < n_tiles;) {
             const int x0 = (tile % tiles_x) * 4, y0 = (tile / tiles_x) * 4;
@@ -32,14 +30,7 @@ PrimaryStats intersect_primary(const SceneData& s, int threads) {
                 px[l] = x + 0.5;
                 py[l] = y + 0.5;
             }
-            // The camera ray as the render forms it (tile.h, trace_camera).
-            const V sx = V::load(px) * V(ax) - V(c.tan_x);
-            const V sy = V(c.tan_y) - V::load(py) * V(ay);
-            const V3 dir = V3::splat(c.forward.x, c.forward.y, c.forward.z) +
-                           V3::splat(c.right.x, c.right.y, c.right.z) * sx + V3::splat(c.up.x, c.up.y, c.up.z) * sy;
-            (dir * rsqrt(dot(dir, dir))).store(p.dx, p.dy, p.dz);
-            V3::splat(c.eye.x, c.eye.y, c.eye.z).store(p.ox, p.oy, p.oz);
-            V(std::numeric_limits<double>::infinity()).store(p.tmax);
+            camera_rays(c, px, py, p);  // the render's own camera rays (camera.h)
             p.finish();
             intersect_packet(s.bvh, p);
             for (int l = 0; l < kLanes; ++l) local += ((p.active >> l) & 1u) && p.prim[l] >= 0;

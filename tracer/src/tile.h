@@ -18,6 +18,7 @@
 #include <thread>
 #include <type_traits>
 
+#include "camera.h"
 #include "packet.h"
 #include "scene.h"
 #include "simd.h"
@@ -540,16 +541,8 @@ struct TileTracer {
 
     // Traces the camera rays through raster points (px, py) of lanes 0 .. n - 1; the results are in acc.
     void trace_camera(const double* px, const double* py, int n) {
-        const Camera& c = s.camera;
         Rays& cam = camera;
-        const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
-        const V sx = V::load(px) * V(ax) - V(c.tan_x);
-        const V sy = V(c.tan_y) - V::load(py) * V(ay);
-        const V3 dir = V3::splat(c.forward.x, c.forward.y, c.forward.z) +
-                       V3::splat(c.right.x, c.right.y, c.right.z) * sx + V3::splat(c.up.x, c.up.y, c.up.z) * sy;
-        (dir * rsqrt(dot(dir, dir))).store(cam.p.dx, cam.p.dy, cam.p.dz);
-        V3::splat(c.eye.x, c.eye.y, c.eye.z).store(cam.p.ox, cam.p.oy, cam.p.oz);
-        V(std::numeric_limits<double>::infinity()).store(cam.p.tmax);
+        camera_rays(s.camera, px, py, cam.p);
         V3::splat(1, 1, 1).store(cam.w[0], cam.w[1], cam.w[2]);
         for (unsigned q = acc.used; q; q &= q - 1) {  // the last packet's components back to zero
             auto& comp = acc.C[__builtin_ctz(q)];
