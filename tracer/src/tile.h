@@ -80,6 +80,20 @@ inline void plant_sampler_faults(uint32_t faults, double* u, double* v) {
     }
 }
 
+// A checkerboard's square at rectangle coordinates (a, b), counted from the (-u, -v) corner: 1 exactly on
+// odd squares (albedo1), for one lane (double) or a packet (V), by the same operations. The parity is taken
+// in double (a tiny square makes indices far beyond any integer type), as fmod(|i| + |j|, 2) would give it
+// but without the library call, which showed in profiles of checker scenes: every step is exact for an
+// integer sum; above 2^53 every double is even, and Inf or NaN gives NaN (not odd).
+template <class T>
+inline T checker_parity(const T& a, const T& b, double hu, double hv, double square) {
+    using std::floor;
+    using std::abs;
+    const T i = floor((a + T(hu)) / T(square)), j = floor((b + T(hv)) / T(square));
+    const T v = abs(i) + abs(j);
+    return v - T(2.0) * floor(v * T(0.5));
+}
+
 // A packet of rays with the weight each carries: the product of the specular weights from the camera.
 struct alignas(64) Rays {
     Packet p;
@@ -152,13 +166,7 @@ struct TileTracer {
     Vec3 albedo_at(const Material& m, int32_t prim, double a, double b) const {
         if (m.kind != MatKind::Checker) return m.albedo0;
         const Rect& r = s.bvh.rects[s.bvh.prims[prim].index];
-        // Squares are counted from the rectangle's (-u, -v) corner; that corner's square has albedo0. The
-        // parity is taken in double: a tiny square makes indices far beyond any integer type.
-        const double i = std::floor((a + r.hu) / m.square), j = std::floor((b + r.hv) / m.square);
-        // Odd (the fmod(v, 2) == 1 test, without the library call that showed in profiles of checker scenes):
-        // every step is exact for an integer v; above 2^53 every double is even, and Inf or NaN gives NaN.
-        const double v = std::fabs(i) + std::fabs(j);
-        return v - 2.0 * std::floor(v * 0.5) == 1.0 ? m.albedo1 : m.albedo0;
+        return checker_parity(a, b, r.hu, r.hv, m.square) == 1.0 ? m.albedo1 : m.albedo0;  // corner square: albedo0
     }
 
     // Shades one packet at the given depth: background for misses, ambient and one shadow packet per light
@@ -203,10 +211,8 @@ struct TileTracer {
                 V3::splat(n.x, n.y, n.z).store(nx, ny, nz);
                 if (m.kind == MatKind::Checker) {
                     const Rect& rc = s.bvh.rects[prim.index];
-                    const V i = floor((V::load(p.a) + V(rc.hu)) / V(m.square));
-                    const V j = floor((V::load(p.b) + V(rc.hv)) / V(m.square));
-                    const V v = abs(i) + abs(j);
-                    const Mask odd = ~(v - V(2.0) * floor(v * V(0.5)) != V(1.0));  // NaN: not odd
+                    const V parity = checker_parity(V::load(p.a), V::load(p.b), rc.hu, rc.hv, m.square);
+                    const Mask odd = ~(parity != V(1.0));  // NaN: not odd
                     const V3 a0 = V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z);
                     const V3 a1 = V3::splat(m.albedo1.x, m.albedo1.y, m.albedo1.z);
                     select(odd, a1, a0).store(c0, c1, c2);
