@@ -20,16 +20,18 @@ struct alignas(64) Packet {
     // Readies the packet for traversal: inactive lanes get a harmless ray with tmax = -1 (their data may be
     // stale), and the hit records are reset.
     void finish() {
-        for (int k = 0; k < kLanes; ++k) {
-            const bool on = (active >> k) & 1u;
-            ox[k] = on ? ox[k] : 0.0; oy[k] = on ? oy[k] : 0.0; oz[k] = on ? oz[k] : 0.0;
-            dx[k] = on ? dx[k] : 0.0; dy[k] = on ? dy[k] : 0.0; dz[k] = on ? dz[k] : 1.0;
-            tmax[k] = on ? tmax[k] : -1.0;
-        }
-        for (int k = 0; k < kLanes; ++k) {
-            prim[k] = -1;
-            a[k] = b[k] = 0;
-        }
+        const V zero(0.0);
+        select(active, V::load(ox), zero).store(ox);
+        select(active, V::load(oy), zero).store(oy);
+        select(active, V::load(oz), zero).store(oz);
+        select(active, V::load(dx), zero).store(dx);
+        select(active, V::load(dy), zero).store(dy);
+        select(active, V::load(dz), V(1.0)).store(dz);
+        select(active, V::load(tmax), V(-1.0)).store(tmax);
+        static_assert(kLanes < 32, "a lane mask of kLanes bits");
+        store_where((1u << kLanes) - 1, -1, prim);
+        zero.store(a);
+        zero.store(b);
     }
 };
 

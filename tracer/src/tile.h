@@ -242,21 +242,30 @@ struct TileTracer {
                 nx[k] = ny[k] = 0; nz[k] = 1; c0[k] = c1[k] = c2[k] = 0; ior_in[k] = ior_out[k] = 1;
             }
         }
+        // Neighbouring lanes often share a primitive: its lookups (and a flat one's normal) are made once.
+        int32_t last = -1;
+        const Prim* lp = nullptr;
+        const Material* lm = nullptr;
+        Vec3 ln{};
         for (Mask lanes = gather; lanes; lanes &= lanes - 1) {
             const int k = __builtin_ctz(lanes);
             if (p.prim[k] < 0) { missed |= 1u << k; continue; }
-            const Prim& prim = s.bvh.prims[p.prim[k]];
-            const Material& m = s.materials[s.shape_material[prim.shape]];
+            if (p.prim[k] != last) {
+                last = p.prim[k];
+                lp = &s.bvh.prims[last];
+                lm = &s.materials[s.shape_material[lp->shape]];
+                if (lp->kind == PrimKind::Rect) ln = s.bvh.rects[lp->index].n;
+                else if (lp->kind == PrimKind::Triangle) ln = s.bvh.triangle_normal(lp->index);
+            }
+            const Prim& prim = *lp;
+            const Material& m = *lm;
             if (depth == 0) {
                 acc.shape[k] = static_cast<int32_t>(prim.shape);
                 acc.material[k] = static_cast<int32_t>(m.kind);
             }
-            Vec3 n;
-            switch (prim.kind) {
-                case PrimKind::Sphere: n = normalize(Vec3{hx[k], hy[k], hz[k]} - s.bvh.spheres[prim.index].c); break;
-                case PrimKind::Rect: n = s.bvh.rects[prim.index].n; break;
-                default: n = s.bvh.triangle_normal(prim.index); break;
-            }
+            const Vec3 n = prim.kind == PrimKind::Sphere
+                               ? normalize(Vec3{hx[k], hy[k], hz[k]} - s.bvh.spheres[prim.index].c)
+                               : ln;
             nx[k] = n.x; ny[k] = n.y; nz[k] = n.z;
             Vec3 c = m.albedo0;
             switch (m.kind) {
@@ -483,17 +492,22 @@ struct TileTracer {
         reflect &= max(max(rw.x, rw.y), rw.z) >= V(kMinWeight);
         if (refract) refract &= max(max(V::load(T.w[0]), V::load(T.w[1])), V::load(T.w[2])) >= V(kMinWeight);
         const Mask reflect1 = reflect, refract1 = refract;
-        for (Mask lanes = reflect | refract; lanes; lanes &= lanes - 1) {
-            const int k = __builtin_ctz(lanes);
-            for (Mask* child : {&reflect, &refract}) {
-                if (!((*child >> k) & 1u)) continue;
-                if (acc.spent[k] >= kMaxSpecularRays) {
-                    *child &= ~(1u << k);
-                    if (acc.spent[k]++ == kMaxSpecularRays) counts.truncated++;
-                } else {
-                    acc.spent[k]++;
-                }
+        // Per lane, the reflected ray first: a ray past the budget is dropped (and the first one counted).
+        for (Mask* child : {&reflect, &refract}) {
+#if WT_AVX512
+            static_assert(kLanes == 16, "one register of 16 counters");
+            const __mmask16 c = static_cast<__mmask16>(*child);
+            const __m512i spent = _mm512_loadu_si512(acc.spent), cap = _mm512_set1_epi32(kMaxSpecularRays);
+            *child &= ~static_cast<Mask>(_mm512_mask_cmpge_epi32_mask(c, spent, cap));
+            counts.truncated += popcount(_mm512_mask_cmpeq_epi32_mask(c, spent, cap));
+            _mm512_storeu_si512(acc.spent, _mm512_mask_add_epi32(spent, c, spent, _mm512_set1_epi32(1)));
+#else
+            for (Mask lanes = *child; lanes; lanes &= lanes - 1) {
+                const int k = __builtin_ctz(lanes);
+                if (acc.spent[k] >= kMaxSpecularRays) *child &= ~(1u << k);
+                if (acc.spent[k]++ == kMaxSpecularRays) counts.truncated++;
             }
+#endif
         }
         R.p.active = reflect;
         T.p.active = refract;
@@ -636,7 +650,13 @@ struct TileTracer {
         // unjittered stratified points; jittered samples add a uniform point in [0, 1)^2 of the stratum, or
         // of the whole pixel when spp is not a square.
         const bool strata = !st.jittered || square;
-        const V strata_side(strata ? static_cast<double>(k) : 1.0);
+        const int side = strata ? k : 1;
+        const V strata_side(static_cast<double>(side));
+        // x / side: for a power-of-two side (spp 1, 4, 16, 64, 256) the product by 1 / side is the same
+        // double and costs a fraction of the division.
+        const bool pow2_side = (side & (side - 1)) == 0;
+        const V inv_side(1.0 / side);
+        auto in_strata = [&](const V& f) { return pow2_side ? f * inv_side : f / strata_side; };
         strata_x.resize(spp);
         strata_y.resize(spp);
         for (int i = 0; i < spp; ++i) {
@@ -665,8 +685,8 @@ struct TileTracer {
                         fx = fx + V::load(u);
                         fy = fy + V::load(v);
                     }
-                    (V(x) + fx / strata_side).store(px);
-                    (V(y) + fy / strata_side).store(py);
+                    (V(x) + in_strata(fx)).store(px);
+                    (V(y) + in_strata(fy)).store(py);
                     if (out.points) {  // the very points traced below
                         const size_t base = out.index(static_cast<int>(x), static_cast<int>(y)) * spp + i0;
                         for (int l = 0; l < kLanes; ++l) {
@@ -760,8 +780,8 @@ struct TileTracer {
                 (V::load(fx) + V::load(u)).store(fx);
                 (V::load(fy) + V::load(v)).store(fy);
             }
-            (V::load(px) + V::load(fx) / strata_side).store(px);
-            (V::load(py) + V::load(fy) / strata_side).store(py);
+            (V::load(px) + in_strata(V::load(fx))).store(px);
+            (V::load(py) + in_strata(V::load(fy))).store(py);
             if (out.points) {  // the very points traced below
                 for (int l = 0; l < n; ++l) {
                     const int jj = lane_pixel[l];
