@@ -16,10 +16,11 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // The box tests run in single precision (boxes are floats, rounded outwards), on a float copy of each
 // lane's ray: inverse direction inv, and oi = o * inv, so a slab is one fused b * inv - oi. Error bound:
 // with u = 2^-24, the computed t of a slab differs from the exact one by at most about 3u |t| (rounding
-// of inv and of the fused result) plus u |o . inv| per axis (the rounding of oi). The interval is widened
-// by a relative kRelSlack on both ends and by the absolute slack 2^-21 (|oix| + |oiy| + |oiz|) per lane:
-// margins of 4 to 8 over the bound, so a ray that meets the double-precision box always passes. Far from
-// the origin the slack grows with |o| and boxes are entered a little more often; never missed.
+// of inv and of the fused result) plus 2u |o . inv| per axis (oi is the float product of o rounded to
+// float and inv: two roundings). The interval is widened by a relative kRelSlack on both ends and by the
+// absolute slack 2^-21 (|oix| + |oiy| + |oiz|) per lane: margins of 4 or more over the bound, so a ray
+// that meets the double-precision box always passes. Far from the origin the slack grows with |o| and
+// boxes are entered a little more often; never missed.
 constexpr float kRelSlack = 1.0f / (1 << 20);
 
 // The float copy of the packet's rays: inv, inv, inv, oi, oi, oi, slack. The inverse direction is
@@ -30,18 +31,18 @@ template <int W>
 void float_rays(const Packet& p, VF<W>* r) {
     using V = VN<W>;
     using F = VF<W>;
-    V ab(0.0);
+    F ab(0.0f);
     const double* o[3] = {p.ox, p.oy, p.oz};
     const double* d[3] = {p.dx, p.dy, p.dz};
     for (int a = 0; a < 3; ++a) {
         F df = float_nearest(V::load(d[a]));
         df = select(abs(df) < F(1e-30f), select(df < F(0.0f), F(-1e-30f), F(1e-30f)), df);
         r[a] = F(1.0f) / df;
-        const V oi = V::load(o[a]) * to_double(r[a]);
-        r[3 + a] = float_nearest(oi);
-        ab = ab + abs(oi);
+        r[3 + a] = float_nearest(V::load(o[a])) * r[a];
+        ab = ab + abs(r[3 + a]);
     }
-    r[6] = float_up(ab * V(1.0 / (1 << 21)));
+    // The sum's own roundings (2u relative) are far inside the margin.
+    r[6] = ab * F(1.0f / (1 << 21));
 }
 
 // Slab test of one box against every lane; returns the lanes that may hit it before tmax.

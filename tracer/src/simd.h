@@ -169,6 +169,7 @@ template <> struct VF<16> {
     VF(float x) : v(_mm512_set1_ps(x)) {}
     static VF load(const float* p) { return _mm512_load_ps(p); }
     friend VF operator*(VF a, VF b) { return _mm512_mul_ps(a.v, b.v); }
+    friend VF operator+(VF a, VF b) { return _mm512_add_ps(a.v, b.v); }
     friend Mask operator<=(VF a, VF b) { return _mm512_cmp_ps_mask(a.v, b.v, _CMP_LE_OQ); }
     friend VF min(VF a, VF b) { return _mm512_min_ps(a.v, b.v); }
     friend VF max(VF a, VF b) { return _mm512_max_ps(a.v, b.v); }
@@ -209,6 +210,7 @@ template <int W> struct VF {
 #define WT_F(name, expr) \
     friend VF name(VF a, VF b) { VF r; for (int k = 0; k < W; ++k) r.v[k] = expr; return r; }
     WT_F(operator*, a.v[k] * b.v[k])
+    WT_F(operator+, a.v[k] + b.v[k])
     WT_F(min, a.v[k] < b.v[k] ? a.v[k] : b.v[k])
     WT_F(max, a.v[k] > b.v[k] ? a.v[k] : b.v[k])
 #undef WT_F

@@ -728,7 +728,8 @@ struct TileTracer {
                 ps.sum[0] = reduce_add(sum.x); ps.sum[1] = reduce_add(sum.y); ps.sum[2] = reduce_add(sum.z);
                 ps.sum2[0] = reduce_add(sum2.x); ps.sum2[1] = reduce_add(sum2.y); ps.sum2[2] = reduce_add(sum2.z);
                 ps.used = used_px;
-                for (unsigned used = used_px; used; used &= used - 1) {  // the others stay zero
+                // The others stay zero; direct light alone is the pixel itself (write_tile).
+                for (unsigned used = used_px == 1u ? 0u : used_px; used; used &= used - 1) {
                     const int q = __builtin_ctz(used);
                     ps.csum[q][0] = reduce_add(csum[q].x); ps.csum[q][1] = reduce_add(csum[q].y);
                     ps.csum[q][2] = reduce_add(csum[q].z);
