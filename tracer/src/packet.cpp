@@ -18,45 +18,59 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // with u = 2^-24, the computed t of a slab differs from the exact one by at most about 3u |t| (rounding
 // of inv and of the fused result) plus 2u |o . inv| per axis (oi is the float product of o rounded to
 // float and inv: two roundings). The interval is widened by a relative kRelSlack on both ends and by the
-// absolute slack 2^-21 (|oix| + |oiy| + |oiz|) per lane: margins of 4 or more over the bound, so a ray
-// that meets the double-precision box always passes. Far from the origin the slack grows with |o| and
-// boxes are entered a little more often; never missed.
+// absolute slack 2^-20 (|oix| + |oiy| + |oiz|) per lane. Both are folded into the copy (float_rays), which
+// adds a rounding of each: about 4u |t| + 3u |o . inv| in all, under margins of 4 and 5, so a ray that
+// meets the double-precision box always passes. Far from the origin the slack grows with |o| and boxes
+// are entered a little more often; never missed.
 constexpr float kRelSlack = 1.0f / (1 << 20);
 
-// The float copy of the packet's rays: inv, inv, inv, oi, oi, oi, slack. The inverse direction is
-// taken in float (rounding of d, then of 1 / d: within 2u of 1 / d). A component below 1e-30 (zero, for
-// an axis-parallel ray) is replaced by +-1e-30, whose huge inverse keeps the slab test exact in effect:
-// the slab is then either crossed everywhere or nowhere.
+// The float copy of the packet's rays, with the slack folded in, so that a slab's entry and exit are one
+// fused operation each and need no widening after:
+//   r[0..2] = inv (1 - kRelSlack), r[3..5] = oi (1 - kRelSlack) + s: entry b r[a] - r[3 + a] = t (1 - kRelSlack) - s;
+//   r[6..8] = inv (1 + kRelSlack), r[9..11] = oi (1 + kRelSlack) - s: exit t (1 + kRelSlack) + s;
+//   r[12] = -s, the entry's floor (the widened 0),
+// where s is the lane's absolute slack. Scaling by a positive factor commutes with the min and max of
+// the slab test, so this is the widened interval of the unfolded test. The inverse direction is taken in
+// float (rounding of d, then of 1 / d: within 2u of 1 / d). A component below 1e-30 (zero, for an
+// axis-parallel ray) is replaced by +-1e-30, whose huge inverse keeps the slab test exact in effect: the
+// slab is then either crossed everywhere or nowhere.
+constexpr int kFloatRays = 13;
 template <int W>
 void float_rays(const Packet& p, VF<W>* r) {
     using V = VN<W>;
     using F = VF<W>;
-    F ab(0.0f);
+    F ab(0.0f), inv[3], oi[3];
     const double* o[3] = {p.ox, p.oy, p.oz};
     const double* d[3] = {p.dx, p.dy, p.dz};
     for (int a = 0; a < 3; ++a) {
         F df = float_nearest(V::load(d[a]));
         df = select(abs(df) < F(1e-30f), select(df < F(0.0f), F(-1e-30f), F(1e-30f)), df);
-        r[a] = F(1.0f) / df;
-        r[3 + a] = float_nearest(V::load(o[a])) * r[a];
-        ab = ab + abs(r[3 + a]);
+        inv[a] = F(1.0f) / df;
+        oi[a] = float_nearest(V::load(o[a])) * inv[a];
+        ab = ab + abs(oi[a]);
     }
     // The sum's own roundings (2u relative) are far inside the margin.
-    r[6] = ab * F(1.0f / (1 << 21));
+    const F slack = ab * F(1.0f / (1 << 20));
+    for (int a = 0; a < 3; ++a) {
+        r[a] = inv[a] * F(1 - kRelSlack);
+        r[3 + a] = fmadd(oi[a], F(1 - kRelSlack), slack);
+        r[6 + a] = inv[a] * F(1 + kRelSlack);
+        r[9 + a] = fmsub(oi[a], F(1 + kRelSlack), slack);
+    }
+    r[12] = slack * F(-1.0f);
 }
 
 // Slab test of one box against every lane; returns the lanes that may hit it before tmax.
 template <int W>
 WT_HOT Mask box_mask(const BvhNode& nd, const VF<W>* r, VF<W> tmax) {
     using F = VF<W>;
-    F t0 = fmsub(F(nd.lo[0]), r[0], r[3]), t1 = fmsub(F(nd.hi[0]), r[0], r[3]);
-    F lo = max(F(0.0f), min(t0, t1)), hi = max(t0, t1);
-    t0 = fmsub(F(nd.lo[1]), r[1], r[4]); t1 = fmsub(F(nd.hi[1]), r[1], r[4]);
-    lo = max(lo, min(t0, t1)); hi = min(hi, max(t0, t1));
-    t0 = fmsub(F(nd.lo[2]), r[2], r[5]); t1 = fmsub(F(nd.hi[2]), r[2], r[5]);
-    lo = max(lo, min(t0, t1)); hi = min(hi, max(t0, t1));
-    lo = fmsub(lo, F(1 - kRelSlack), r[6]);
-    hi = min(fmadd(hi, F(1 + kRelSlack), r[6]), tmax);
+    F lo = r[12], hi = tmax;
+    for (int a = 0; a < 3; ++a) {
+        const F n0 = fmsub(F(nd.lo[a]), r[a], r[3 + a]), n1 = fmsub(F(nd.hi[a]), r[a], r[3 + a]);
+        const F f0 = fmsub(F(nd.lo[a]), r[6 + a], r[9 + a]), f1 = fmsub(F(nd.hi[a]), r[6 + a], r[9 + a]);
+        lo = max(lo, min(n0, n1));
+        hi = min(hi, max(f0, f1));
+    }
     return lo <= hi;
 }
 
@@ -69,11 +83,11 @@ WT_HOT Mask box_mask_ordered(const BvhNode& nd, const VF<W>* r, VF<W> tmax, cons
     using F = VF<W>;
     const float* b = nd.lo;  // lo[0..2], then hi[0..2]
     static_assert(offsetof(BvhNode, hi) == offsetof(BvhNode, lo) + 3 * sizeof(float), "lo and hi adjacent");
-    const F nx = fmsub(F(b[near[0]]), r[0], r[3]), fx = fmsub(F(b[far[0]]), r[0], r[3]);
-    const F ny = fmsub(F(b[near[1]]), r[1], r[4]), fy = fmsub(F(b[far[1]]), r[1], r[4]);
-    const F nz = fmsub(F(b[near[2]]), r[2], r[5]), fz = fmsub(F(b[far[2]]), r[2], r[5]);
-    const F lo = fmsub(max(max(nx, ny), max(nz, F(0.0f))), F(1 - kRelSlack), r[6]);
-    const F hi = min(fmadd(min(min(fx, fy), fz), F(1 + kRelSlack), r[6]), tmax);
+    const F nx = fmsub(F(b[near[0]]), r[0], r[3]), fx = fmsub(F(b[far[0]]), r[6], r[9]);
+    const F ny = fmsub(F(b[near[1]]), r[1], r[4]), fy = fmsub(F(b[far[1]]), r[7], r[10]);
+    const F nz = fmsub(F(b[near[2]]), r[2], r[5]), fz = fmsub(F(b[far[2]]), r[8], r[11]);
+    const F lo = max(max(nx, ny), max(nz, r[12]));
+    const F hi = min(min(fx, fy), min(fz, tmax));
     return not_greater(lo, hi);
 }
 
@@ -146,7 +160,7 @@ Mask traverse(const Bvh& bvh, Packet& p) {
     if (!live || bvh.prims.empty()) return 0;
     const double *ox = p.ox, *oy = p.oy, *oz = p.oz, *dx = p.dx, *dy = p.dy, *dz = p.dz;
     // Only what the box tests need stays in registers; the primitive tests reload origins and directions.
-    VF<W> r[7];
+    VF<W> r[kFloatRays];
     float_rays<W>(p, r);
     V tmax = V::load(p.tmax);
     VF<W> tmax_f = float_up(tmax);
