@@ -139,6 +139,123 @@ def _against(rev: str, args) -> dict:
               f"ratio {r['ratio']:.3f}")
     med = statistics.median(r["ratio"] for r in rows)
     print(f"  median ratio this / {rev}: {med:.3f}")
-    return {"rev": rev, "rows": rows, "median_ratio": med}
+    single = _single_process(tree, rev, reqs, args)
+    return {"rev": rev, "rows": rows, "median_ratio": med, "single_process": single}
+
+
+# The flags the core's CMake build uses (CMakeLists.txt, TRACER_NATIVE=ON), so that the single-process
+# A/B times the code the module runs.
+CORE_FLAGS = ["-O3", "-march=native", "-mprefer-vector-width=512", "-fno-math-errno", "-std=c++17", "-pthread", "-w"]
+CORE_SOURCES = ("render.cpp", "bvh.cpp", "packet.cpp")
+
+
+def write_scene_file(scene, path: Path) -> None:
+    """A scene as reports/anchors/ab_side.cpp reads it (the arrays of tracer.render.flatten)."""
+    import struct
+
+    import numpy as np
+
+    from tracer.render import flatten
+    f = flatten(scene)
+    keys = ["camera", "materials", "lights", "spheres", "sphere_shape", "rects", "rect_shape", "triangles",
+            "tri_shape", "shape_material"]
+    bg = np.array([scene.render.background, scene.render.ambient], np.float64)
+    with open(path, "wb") as fh:
+        fh.write(struct.pack("<iii", f["width"], f["height"], scene.render.max_depth))
+        fh.write(bg.tobytes())
+        for k in keys:
+            a = np.ascontiguousarray(f[k])
+            is_int = a.dtype.kind in "iu"
+            a = a.astype(np.int32 if is_int else np.float64)
+            fh.write(struct.pack("<qi", a.size, 1 if is_int else 0))
+            fh.write(a.tobytes())
+
+
+def build_single_process(old_src: Path, new_src: Path, out: Path) -> tuple[Path | None, str]:
+    """Links the core of old_src (side A) and of new_src (side B) into one A/B program at out/ab;
+    (None, why) on failure. The eight compilations run side by side."""
+    import shutil
+    cxx = shutil.which("g++") or shutil.which("c++")
+    if cxx is None:
+        return None, "no C++ compiler"
+    anchors = ROOT / "reports" / "anchors"
+    jobs = []
+    for side, src in (("A", old_src), ("B", new_src)):
+        d = out / side
+        d.mkdir(parents=True, exist_ok=True)
+        for cpp in [src / f for f in CORE_SOURCES] + [anchors / "ab_side.cpp"]:
+            obj = d / cpp.with_suffix(".o").name
+            cmd = [cxx, *CORE_FLAGS, f"-Dwt=wt{side}", f"-DAB_SIDE={side}", f"-I{src}", "-c", str(cpp), "-o", str(obj)]
+            jobs.append((side, cpp, obj, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                                          text=True)))
+    failed = ""
+    for side, cpp, obj, proc in jobs:
+        err = proc.communicate(timeout=900)[1]
+        if proc.returncode != 0 and not failed:
+            failed = f"compiling {cpp.name} of side {side} failed: {err.strip()[-300:]}"
+    if failed:
+        return None, failed
+    exe = out / "ab"
+    r = subprocess.run([cxx, *CORE_FLAGS, str(anchors / "ab_main.cpp"), *(str(j[2]) for j in jobs), "-o", str(exe)],
+                       capture_output=True, text=True, timeout=900)
+    if r.returncode != 0:
+        return None, f"linking failed: {r.stderr.strip()[-300:]}"
+    return exe, ""
+
+
+def run_single_process(exe: Path, scene_file: Path, spp: int, threads: int, repeats: int) -> dict:
+    """One scene through the A/B program: {"a_seconds", "b_seconds", "ratio" (median of B / A per pair),
+    "same_image"}; raises RuntimeError with the program's message on failure."""
+    r = subprocess.run([str(exe), str(scene_file), str(spp), str(threads), str(repeats)],
+                       capture_output=True, text=True, timeout=1800)
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr.strip()[-300:] or f"exit status {r.returncode}")
+    return json.loads(r.stdout)
+
+
+def _single_process(tree: Path, rev: str, reqs: list[dict], args) -> dict:
+    """The same comparison with both cores linked into one program (reports/anchors/ab_side.cpp), which
+    alternates them render by render: the film and BVH build are the core's own, the Python layer is not
+    timed. Far steadier than two processes on a noisy machine."""
+    import dataclasses
+
+    import scenes
+    out = ROOT / "build" / f"ab-{rev}"
+    exe, why = build_single_process(tree / "tracer" / "src", ROOT / "tracer" / "src", out)
+    if exe is None:
+        print(f"  single-process A/B skipped: {why}")
+        return {"skipped": why}
+    reps = max(args.repeats, 11)
+    print(f"\n== The same, both cores in one process, alternating (median of {reps}) ==")
+    rows = []
+    for req in reqs:
+        s = scenes.load(req["scene"])
+        w, h = req["size"]
+        s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=w, height=h))
+        path = out / f"{s.name}_{w}x{h}.scene"
+        write_scene_file(s, path)
+        try:
+            row = {**req, **run_single_process(exe, path, req["spp"], req["threads"], reps)}
+        except RuntimeError as exc:
+            print(f"  {s.name}: failed: {exc}")
+            continue
+        rows.append(row)
+        print(f"  {s.name:16s} {rev} {row['a_seconds']:.4f} s  this {row['b_seconds']:.4f} s  ratio {row['ratio']:.3f}"
+              f"{'' if row['same_image'] else '  (images differ)'}")
+    if not rows:
+        return {"skipped": "no scene ran"}
+    med = statistics.median(r["ratio"] for r in rows)
+    # The control: this checkout against itself, the same way, on three of the scenes.
+    ctl_exe, why = build_single_process(ROOT / "tracer" / "src", ROOT / "tracer" / "src", ROOT / "build" / "ab-control")
+    control = []
+    if ctl_exe is not None:
+        for row in rows[:3]:
+            s = scenes.load(row["scene"])
+            w, h = row["size"]
+            control.append(run_single_process(ctl_exe, out / f"{s.name}_{w}x{h}.scene", row["spp"], row["threads"],
+                                              reps)["ratio"])
+    print(f"  median ratio this / {rev}: {med:.3f}; control (this checkout against itself) "
+          + (", ".join(f"{c:.3f}" for c in control) or f"skipped: {why}"))
+    return {"rows": rows, "median_ratio": med, "control_ratios": control}
 
 

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -62,6 +64,34 @@ def test_benchmark_against_an_unknown_revision_says_so_in_one_line(tmp_path):
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-2000:]
     assert "against no-such-revision-xyz skipped: git worktree add no-such-revision-xyz failed" in r.stdout
     assert "skipped" in json.loads(out.read_text())["against"]
+
+
+@pytest.mark.slow
+def test_single_process_ab_links_two_cores_and_tells_their_images_apart(tmp_path):
+    # The bench's one-process A/B (--against): this core against a copy whose spawn offset is changed, so
+    # that its shadows start elsewhere. Both render in one program; the images must be told apart.
+    import shutil
+
+    import scenes
+    from reports.ab import build_single_process, run_single_process, write_scene_file
+    other = tmp_path / "src"
+    shutil.copytree(ROOT / "tracer" / "src", other)
+    geo = other / "geometry.h"
+    text = geo.read_text()
+    assert "kRelativeOffset = 1e-11;" in text
+    geo.write_text(text.replace("kRelativeOffset = 1e-11;", "kRelativeOffset = 1e-3;"))
+    exe, why = build_single_process(ROOT / "tracer" / "src", other, tmp_path / "ab")
+    assert exe is not None, why
+    scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
+    write_scene_file(scene, tmp_path / "hard_shadow.scene")
+    row = run_single_process(exe, tmp_path / "hard_shadow.scene", 1, 1, 3)
+    assert row["a_seconds"] > 0 and row["b_seconds"] > 0 and row["ratio"] > 0
+    assert row["same_image"] is False
+    with pytest.raises(RuntimeError, match="cannot read"):
+        run_single_process(exe, tmp_path / "missing.scene", 1, 1, 3)
+    same, why = build_single_process(ROOT / "tracer" / "src", ROOT / "tracer" / "src", tmp_path / "ab-same")
+    assert same is not None, why
+    assert run_single_process(same, tmp_path / "hard_shadow.scene", 1, 2, 3)["same_image"] is True
 
 
 def test_stability_sweeps_run_and_mark_failures(tmp_path):
