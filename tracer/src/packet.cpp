@@ -102,6 +102,9 @@ WT_HOT VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
     const V r2(s.r * s.r);
     const V disc = r2 - dot(perp, perp);
     const V c = dot(f, f) - r2;
+    // The square root and the division only for a packet with a lane that may hit: on the ray's line
+    // (disc >= 0), and not with both roots behind (b > 0 and c > 0: q < 0, and c / q < 0 however rounded).
+    if (!((disc >= V(0.0)) & ~((b > V(0.0)) & (c > V(0.0))))) return V(kInf);
     const V sq = sqrt(max(disc, V(0.0)));
     const V q = select(b > V(0.0), -b - sq, -b + sq);
     const V other = select(q != V(0.0), c / q, -b);
@@ -110,14 +113,29 @@ WT_HOT VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
     return select((disc >= V(0.0)) & (t > V(0.0)), t, V(kInf));
 }
 
+// The division of a rectangle's t is its test's long operation, so the test first asks whether any lane's
+// quotient num / den can land in (0, tmax) (rays leaving a wall's plane, most of a room's rays, cannot): num and den of one sign, and |num| <= tmax |den|
+// widened by 2^-50 (the quotient's and the product's roundings are 2^-53 each; a |den| so small that the
+// product could round to a subnormal always passes). A lane that fails this would fail the test on the
+// quotient too, so when no lane passes, the division is skipped and the result is the same. NaN fails
+// both.
 template <int W>
-WT_HOT VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, VN<W>& ua, VN<W>& ub) {
+WT_HOT Mask may_land(const VN<W>& num, const VN<W>& den, const VN<W>& tmax) {
+    using V = VN<W>;
+    const V an = abs(num), ad = abs(den);
+    const Mask same_sign = ((num > V(0.0)) & (den > V(0.0))) | ((num < V(0.0)) & (den < V(0.0)));
+    return same_sign & ((an <= tmax * ad * V(1 + 0x1.0p-50)) | (ad < V(0x1.0p-900)));
+}
+
+template <int W>
+WT_HOT VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, const VN<W>& tmax, VN<W>& ua, VN<W>& ub) {
     using V = VN<W>;
     using V3 = V3N<W>;
     const V3 n = V3::splat(r.n.x, r.n.y, r.n.z), c = V3::splat(r.c.x, r.c.y, r.c.z);
     const V denom = dot(d, n);
     const V num = dot(c - o, n);
     const Mask facing = abs(denom) >= V(1e-14);  // else parallel to the plane: a miss
+    if (!(facing & may_land(num, denom, tmax))) return V(kInf);
     const V t = num / select(facing, denom, V(1.0));
     const V3 q = o + d * t - c;
     ua = dot(q, V3::splat(r.u.x, r.u.y, r.u.z));
@@ -224,7 +242,7 @@ Mask traverse(const Bvh& bvh, Packet& p) {
                     V t, ua, ub;
                     switch (pr.kind) {
                         case PrimKind::Sphere: t = sphere_t<W>(bvh.spheres[pr.index], o, d); break;
-                        case PrimKind::Rect: t = rect_t<W>(bvh.rects[pr.index], o, d, ua, ub); break;
+                        case PrimKind::Rect: t = rect_t<W>(bvh.rects[pr.index], o, d, tmax, ua, ub); break;
                         default: t = triangle_t<W>(bvh.triangles[pr.index], o, d); break;
                     }
                     const Mask closer = (t < tmax) & live;
