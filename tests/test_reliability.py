@@ -287,6 +287,53 @@ def test_glass_in_a_mirror_sphere_at_depth_64_is_bounded_in_both_renderers():
     assert bad.mean() <= 0.25, f"{bad.sum()} of 16 pixels differ"  # the same bounded tree on both sides
 
 
+# A camera inside a dense glass sphere (ior 5) inside a mirror sphere: leaving the glass multiplies a
+# branch's weight by (1 - F) x 25 and entering it divides by 25, so both branches of every interface stay
+# above MIN_WEIGHT and every sample's tree grows until the per-sample budget stops it.
+BUDGET_SCENE = """format = 1
+[camera]
+eye = [0, 0, 0.9]
+look_at = [0, 0, -1]
+fov_y = 30
+width = 2
+height = 2
+[render]
+max_depth = 64
+spp = 1
+[[lights]]
+type = "point"
+position = [0, 0.5, 1.7]
+intensity = [1, 1, 1]
+[materials.mirror]
+type = "mirror"
+[materials.glass]
+type = "glass"
+ior_inside = 5.0
+[[shapes]]
+type = "sphere"
+material = "mirror"
+center = [0, 0, 0]
+radius = 2
+[[shapes]]
+type = "sphere"
+material = "glass"
+center = [0, 0, 0]
+radius = 1
+"""
+
+
+def test_a_tree_that_reaches_the_ray_budget_stops_there_in_the_render_and_its_ray_tree():
+    s = scenes.loads(BUDGET_SCENE)
+    budget = tracer._core.MAX_SPECULAR_RAYS
+    for threads in (1, 2):
+        st = tracer.render(s, threads=threads).stats
+        assert st["truncated_samples"] == 4  # each sample counted once
+        assert st["reflection_rays"] + st["refraction_rays"] == 4 * budget  # and none past its budget
+    nodes = tracer.ray_tree(s, 1, 0)["nodes"]
+    assert len(nodes) == 1 + budget  # the camera ray and the budget's specular rays (no diffuse: no shadows)
+    assert any("budget" in (n["no_reflect"], n["no_refract"]) for n in nodes)
+
+
 def test_a_scene_that_could_trace_too_many_rays_is_refused_with_an_estimate():
     msg = refused(GLASS_IN_MIRROR.format(w=1024, h=1024, depth=64, spp=16), "render.max_depth",
                   "may trace up to", "1e+11")
