@@ -87,8 +87,16 @@ def test_single_process_ab_links_two_cores_and_tells_their_images_apart(tmp_path
     row = run_single_process(exe, tmp_path / "hard_shadow.scene", 1, 1, 3)
     assert row["a_seconds"] > 0 and row["b_seconds"] > 0 and row["ratio"] > 0
     assert row["same_image"] is False
-    with pytest.raises(RuntimeError, match="cannot read"):
-        run_single_process(exe, tmp_path / "missing.scene", 1, 1, 3)
+    # Garbage: a missing file, random bytes, a valid file cut short, one with a shape id out of range.
+    good = (tmp_path / "hard_shadow.scene").read_bytes()
+    (tmp_path / "noise.scene").write_bytes(bytes(range(256)) * 40)
+    (tmp_path / "short.scene").write_bytes(good[:-8])
+    bad_id = bytearray(good)
+    bad_id[-4:] = (1000).to_bytes(4, "little")  # the last shape's material
+    (tmp_path / "bad_id.scene").write_bytes(bytes(bad_id))
+    for name in ("missing", "noise", "short", "bad_id"):
+        with pytest.raises(RuntimeError, match="cannot read"):
+            run_single_process(exe, tmp_path / f"{name}.scene", 1, 1, 3)
     same, why = build_single_process(ROOT / "tracer" / "src", ROOT / "tracer" / "src", tmp_path / "ab-same")
     assert same is not None, why
     assert run_single_process(same, tmp_path / "hard_shadow.scene", 1, 2, 3)["same_image"] is True

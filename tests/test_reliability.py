@@ -287,39 +287,11 @@ def test_glass_in_a_mirror_sphere_at_depth_64_is_bounded_in_both_renderers():
     assert bad.mean() <= 0.25, f"{bad.sum()} of 16 pixels differ"  # the same bounded tree on both sides
 
 
-# A camera inside a dense glass sphere (ior 5) inside a mirror sphere: leaving the glass multiplies a
-# branch's weight by (1 - F) x 25 and entering it divides by 25, so both branches of every interface stay
-# above MIN_WEIGHT and every sample's tree grows until the per-sample budget stops it.
-BUDGET_SCENE = """format = 1
-[camera]
-eye = [0, 0, 0.9]
-look_at = [0, 0, -1]
-fov_y = 30
-width = 2
-height = 2
-[render]
-max_depth = 64
-spp = 1
-[[lights]]
-type = "point"
-position = [0, 0.5, 1.7]
-intensity = [1, 1, 1]
-[materials.mirror]
-type = "mirror"
-[materials.glass]
-type = "glass"
-ior_inside = 5.0
-[[shapes]]
-type = "sphere"
-material = "mirror"
-center = [0, 0, 0]
-radius = 2
-[[shapes]]
-type = "sphere"
-material = "glass"
-center = [0, 0, 0]
-radius = 1
-"""
+# The same mirror sphere with the camera inside one of its glass spheres, of index 5: leaving the glass
+# multiplies a branch's weight by (1 - F) x 25 and entering it divides by 25, so both branches of every
+# interface stay above MIN_WEIGHT and every sample's tree grows until the per-sample budget stops it.
+BUDGET_SCENE = (GLASS_IN_MIRROR.format(w=2, h=2, depth=64, spp=1).replace("eye = [0, 0, 0.5]", "eye = [0.3, 0, -0.6]")
+                .replace('type = "glass"\n', 'type = "glass"\nior_inside = 5.0\n'))
 
 
 def test_a_tree_that_reaches_the_ray_budget_stops_there_in_the_render_and_its_ray_tree():

@@ -7,8 +7,10 @@
 // max_depth), six doubles (background, ambient), then ten arrays, each as int64 count, int32 kind (1 for
 // int32 data, 0 for float64) and the data: camera, materials, lights, spheres, sphere shapes, rectangles,
 // rectangle shapes, triangles, triangle shapes, shape materials. It is built the way the Python binding
-// builds it (tracer/src/bindings.cpp), without the binding's checks: the files come from validated scenes.
+// builds it (tracer/src/bindings.cpp), after checks of its own: the files come from validated scenes, and
+// anything else (a truncated or foreign file) is refused.
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdint>
 #include <vector>
@@ -24,24 +26,45 @@ namespace {
 Vec3 v3(const double* p) { return {p[0], p[1], p[2]}; }
 }  // namespace
 
+// nullptr for a file that is not a whole, consistent scene file (the A/B program then says so and stops):
+// the core is not handed data this loader has not checked.
 extern "C" void* AB_CAT(ab_load_, AB_SIDE)(const char* path) {
     FILE* f = std::fopen(path, "rb");
     if (!f) return nullptr;
+    std::fseek(f, 0, SEEK_END);
+    const long size = std::ftell(f);
+    std::fseek(f, 0, SEEK_SET);
+    long left = size - 12 - 48;
     int32_t head[3];
     double bg[6];
-    bool ok = std::fread(head, 4, 3, f) == 3 && std::fread(bg, 8, 6, f) == 6;
+    bool ok = left >= 0 && std::fread(head, 4, 3, f) == 3 && std::fread(bg, 8, 6, f) == 6;
     std::vector<std::vector<double>> d(10);
     std::vector<std::vector<int32_t>> iv(10);
+    // Per array: its element type (1: int32) and its row length.
+    const int32_t kinds[10] = {0, 0, 0, 0, 1, 0, 1, 0, 1, 1}, rows[10] = {14, 10, 7, 4, 1, 14, 1, 9, 1, 1};
     for (int k = 0; ok && k < 10; ++k) {
-        int64_t n = 0;
-        int32_t is_int = 0;
-        ok = std::fread(&n, 8, 1, f) == 1 && std::fread(&is_int, 4, 1, f) == 1 && n >= 0;
+        int64_t n = -1;
+        int32_t is_int = -1;
+        ok = std::fread(&n, 8, 1, f) == 1 && std::fread(&is_int, 4, 1, f) == 1 && is_int == kinds[k] && n >= 0 &&
+             n % rows[k] == 0 && n <= (left -= 12) / (is_int ? 4 : 8);
         if (!ok) break;
+        left -= n * (is_int ? 4 : 8);
         if (is_int) { iv[k].resize(n); ok = std::fread(iv[k].data(), 4, n, f) == size_t(n); }
         else { d[k].resize(n); ok = std::fread(d[k].data(), 8, n, f) == size_t(n); }
     }
     std::fclose(f);
-    if (!ok || d[0].size() < 14) return nullptr;
+    ok = ok && left == 0 && d[0].size() == 14 && head[0] >= 1 && head[0] <= 16384 && head[1] >= 1 &&
+         head[1] <= 16384 && head[2] >= 0 && head[2] <= 1024 && iv[4].size() * 4 == d[3].size() &&
+         iv[6].size() * 14 == d[5].size() && iv[8].size() * 9 == d[7].size();
+    for (size_t i = 0; ok && i < d[1].size(); i += 10) ok = d[1][i] >= 0 && d[1][i] <= 3;
+    const size_t n_shapes = iv[9].size(), n_materials = d[1].size() / 10;
+    for (int32_t m : iv[9]) ok = ok && m >= 0 && size_t(m) < n_materials;
+    for (int k : {4, 6, 8})
+        for (int32_t id : iv[k]) ok = ok && id >= 0 && size_t(id) < n_shapes;
+    for (const auto& a : d)
+        for (double x : a) ok = ok && std::isfinite(x);
+    for (double x : bg) ok = ok && std::isfinite(x);
+    if (!ok) return nullptr;
     auto* s = new SceneData();
     const double* c = d[0].data();
     s->camera = Camera{v3(c), v3(c + 3), v3(c + 6), v3(c + 9), c[12], c[13], head[0], head[1]};
