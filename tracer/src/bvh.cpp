@@ -5,6 +5,8 @@
 #include <cstring>
 #include <thread>
 
+#include "threads.h"
+
 namespace wt {
 
 namespace {
@@ -115,11 +117,10 @@ constexpr uint32_t kParallelMin = 4096;  // smaller subtrees are built on the th
 template <class F>
 void parallel_for(uint32_t n, unsigned parts, uint32_t min_chunk, const F& f) {
     parts = static_cast<unsigned>(std::min<uint64_t>(parts, std::max<uint32_t>(1, n / min_chunk)));
-    auto chunk = [&](unsigned k) { f(k, uint32_t(uint64_t(n) * k / parts), uint32_t(uint64_t(n) * (k + 1) / parts)); };
-    std::vector<std::thread> pool;
-    for (unsigned k = 1; k < parts; ++k) pool.emplace_back(chunk, k);
-    chunk(0);
-    for (auto& t : pool) t.join();
+    on_threads(static_cast<int>(parts), [&](int t) {
+        const unsigned k = static_cast<unsigned>(t);
+        f(k, uint32_t(uint64_t(n) * k / parts), uint32_t(uint64_t(n) * (k + 1) / parts));
+    });
 }
 
 // The binned-SAH builder. Each call knows its range's box and centroid box (the parent's partition

@@ -4,10 +4,9 @@
 // figure adds shading, the film and its output buffers.)
 #include <atomic>
 #include <chrono>
-#include <thread>
-#include <vector>
 
 #include "camera.h"
+#include "threads.h"
 
 namespace wt {
 
@@ -17,7 +16,7 @@ PrimaryStats intersect_primary(const SceneData& s, int threads) {
     const int tiles_x = (c.width + 3) / 4, tiles_y = (c.height + 3) / 4, n_tiles = tiles_x * tiles_y;
     std::atomic<int> next{0};
     std::atomic<int64_t> hits{0};
-    auto work = [&]() {
+    auto work = [&](int) {
         alignas(64) Packet p;
         alignas(64) double px[kLanes], py[kLanes];
         int64_t local = 0;
@@ -38,10 +37,7 @@ PrimaryStats intersect_primary(const SceneData& s, int threads) {
         hits += local;
     };
     const auto t0 = std::chrono::steady_clock::now();
-    std::vector<std::thread> pool;
-    for (int t = 1; t < std::max(1, threads); ++t) pool.emplace_back(work);
-    work();
-    for (auto& th : pool) th.join();
+    on_threads(std::max(1, threads), work);
     return {std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), hits.load()};
 }
 

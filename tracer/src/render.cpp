@@ -1,8 +1,8 @@
 // render(): the whole image, tiles spread over threads. The tracing itself is in tile.h.
 #include <atomic>
-#include <thread>
 #include <vector>
 
+#include "threads.h"
 #include "tile.h"
 
 namespace wt {
@@ -25,11 +25,7 @@ bool render(const SceneData& scene, const Outputs& out, Control& control, RayCou
         }
         per_thread[t] = tracer.counts;
     };
-    const int n_threads = static_cast<int>(per_thread.size());
-    std::vector<std::thread> pool;
-    for (int t = 1; t < n_threads; ++t) pool.emplace_back(work, t);
-    work(0);
-    for (auto& th : pool) th.join();
+    on_threads(static_cast<int>(per_thread.size()), work);
     for (const auto& c : per_thread) counts.add(c);
     return !control.cancel.load();
 }
