@@ -235,7 +235,7 @@ def _single_process(tree: Path, rev: str, reqs: list[dict], args) -> dict:
         path = out / f"{s.name}_{w}x{h}.scene"
         write_scene_file(s, path)
         try:
-            row = {**req, **run_single_process(exe, path, req["spp"], req["threads"], reps)}
+            row = {**req, "scene_file": str(path), **run_single_process(exe, path, req["spp"], req["threads"], reps)}
         except RuntimeError as exc:
             print(f"  {s.name}: failed: {exc}")
             continue
@@ -249,11 +249,8 @@ def _single_process(tree: Path, rev: str, reqs: list[dict], args) -> dict:
     ctl_exe, why = build_single_process(ROOT / "tracer" / "src", ROOT / "tracer" / "src", ROOT / "build" / "ab-control")
     control = []
     if ctl_exe is not None:
-        for row in rows[:3]:
-            s = scenes.load(row["scene"])
-            w, h = row["size"]
-            control.append(run_single_process(ctl_exe, out / f"{s.name}_{w}x{h}.scene", row["spp"], row["threads"],
-                                              reps)["ratio"])
+        control = [run_single_process(ctl_exe, Path(row["scene_file"]), row["spp"], row["threads"], reps)["ratio"]
+                   for row in rows[:3]]
     print(f"  median ratio this / {rev}: {med:.3f}; control (this checkout against itself) "
           + (", ".join(f"{c:.3f}" for c in control) or f"skipped: {why}"))
     return {"rows": rows, "median_ratio": med, "control_ratios": control}

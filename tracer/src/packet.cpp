@@ -114,11 +114,11 @@ WT_HOT VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
 }
 
 // The division of a rectangle's t is its test's long operation, so the test first asks whether any lane's
-// quotient num / den can land in (0, tmax) (rays leaving a wall's plane, most of a room's rays, cannot): num and den of one sign, and |num| <= tmax |den|
-// widened by 2^-50 (the quotient's and the product's roundings are 2^-53 each; a |den| so small that the
-// product could round to a subnormal always passes). A lane that fails this would fail the test on the
-// quotient too, so when no lane passes, the division is skipped and the result is the same. NaN fails
-// both.
+// quotient num / den can land in (0, tmax) (rays leaving a wall's plane, most of a room's rays, cannot):
+// num and den of one sign, and |num| <= tmax |den| widened by 2^-50 (the quotient's and the product's
+// roundings are 2^-53 each; a |den| so small that the product could round to a subnormal always passes).
+// A lane that fails this would fail the test on the quotient too, so when no lane passes, the division is
+// skipped and the result is the same. NaN fails both.
 template <int W>
 WT_HOT Mask may_land(const VN<W>& num, const VN<W>& den, const VN<W>& tmax) {
     using V = VN<W>;
