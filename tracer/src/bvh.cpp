@@ -110,6 +110,13 @@ struct BuildOut {  // a subtree under construction: its nodes, depth-first
 };
 
 constexpr uint32_t kLeafMax = 4;
+// A scene of at most kSmallScene primitives gets leaves of one primitive. The SAH's costs (a box test as
+// dear as a primitive's) were measured on meshes of thousands of triangles, whose trees span megabytes and
+// whose box tests mispredict; a tree of a few nodes stays in the cache and its branches repeat, so a box
+// test costs a fraction of a rectangle's or a sphere's. Measured side by side (reports/ab.py): 9 % faster on
+// cornell_box, 4 % on glass_prism, 2.5 % on facing_mirrors, the same images; level on grids of 10 to 1000
+// spheres and 2 % slower on a knot of 1000 triangles, hence the bound.
+constexpr uint32_t kSmallScene = 16;
 constexpr uint32_t kParallelMin = 4096;  // smaller subtrees are built on the thread that reaches them
 
 // Runs f(k, lo, hi) over [0, n) in at most ``parts`` about equal chunks k, on as many threads (this one
@@ -128,7 +135,8 @@ void parallel_for(uint32_t n, unsigned parts, uint32_t min_chunk, const F& f) {
 class Builder {
 public:
     Builder(const Buffer<Prim>& prims, Buffer<PrimRef>& refs, bool all_triangles)
-        : prims_(prims), refs_(refs), all_triangles_(all_triangles) {}
+        : prims_(prims), refs_(refs), all_triangles_(all_triangles),
+          leaf_max_(prims.size() <= kSmallScene ? 1 : kLeafMax) {}
 
     uint32_t build(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, BuildOut& out, int depth,
                    int par);
@@ -137,6 +145,7 @@ private:
     const Buffer<Prim>& prims_;
     Buffer<PrimRef>& refs_;
     bool all_triangles_;
+    uint32_t leaf_max_;  // the most primitives a leaf chosen by the SAH holds
 
     // Twice a record's centre: binning only compares centres with each other.
     static F4 centre2(const PrimRef& r) { return r.lo + r.hi; }
@@ -299,7 +308,7 @@ uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box
         if (count <= 16) return leaf(begin, end, out, node_index);  // coincident centroids: a small leaf,
         return split_at(begin + count / 2, 0);                      // else halve the list
     }
-    if (count <= kLeafMax && best_cost + box.area() >= leaf_cost) return leaf(begin, end, out, node_index);
+    if (count <= leaf_max_ && best_cost + box.area() >= leaf_cost) return leaf(begin, end, out, node_index);
 
     // Partition in place (two cursors), gathering both children's boxes and centroid boxes on the way.
     Box4 cb[2], cc[2];

@@ -36,7 +36,7 @@ constexpr float kRelSlack = 1.0f / (1 << 20);
 // slab is then either crossed everywhere or nowhere.
 constexpr int kFloatRays = 13;
 template <int W>
-void float_rays(const Packet& p, VF<W>* r) {
+WT_HOT void float_rays(const Packet& p, VF<W>* r) {
     using V = VN<W>;
     using F = VF<W>;
     F ab(0.0f), inv[3], oi[3];
@@ -144,10 +144,50 @@ WT_HOT VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, const VN<W>
     return select(ok, t, V(kInf));
 }
 
-// Moller-Trumbore with the division deferred: the barycentric tests compare u det and v det against
-// |det| (signs folded in), and only lanes that pass pay for t = (t det) / det.
+// The lanes of live with (ad > 0) & (lo <= u <= hi) & (v >= lo) & (u + v <= hi). With AVX-512 each half
+// is one chain of compares, each under the previous one's mask, so the bits stay in mask registers.
 template <int W>
-WT_HOT VN<W> triangle_t(const Triangle& tri, const V3N<W>& o, const V3N<W>& d) {
+WT_HOT Mask barycentric_inside(Mask live, const VN<W>& ad, const VN<W>& u, const VN<W>& v, const VN<W>& lo,
+                               const VN<W>& hi) {
+#if WT_AVX512
+    if constexpr (W == 16) {
+        __mmask8 k[2];
+        for (int i = 0; i < 2; ++i) {
+            __mmask8 m = _mm512_mask_cmp_pd_mask(static_cast<__mmask8>(live >> (8 * i)), ad.v[i], _mm512_setzero_pd(), _CMP_GT_OQ);
+            m = _mm512_mask_cmp_pd_mask(m, u.v[i], lo.v[i], _CMP_GE_OQ);
+            m = _mm512_mask_cmp_pd_mask(m, u.v[i], hi.v[i], _CMP_LE_OQ);
+            m = _mm512_mask_cmp_pd_mask(m, v.v[i], lo.v[i], _CMP_GE_OQ);
+            k[i] = _mm512_mask_cmp_pd_mask(m, _mm512_add_pd(u.v[i], v.v[i]), hi.v[i], _CMP_LE_OQ);
+        }
+        return _mm512_kunpackb(k[1], k[0]);
+    }
+#endif
+    using V = VN<W>;
+    return live & (ad > V(0.0)) & (u >= lo) & (u <= hi) & (v >= lo) & (u + v <= hi);
+}
+
+// The lanes of m with 0 < t < tmax (false for NaN; t = +inf fails against any tmax).
+template <int W>
+WT_HOT Mask in_range(Mask m, const VN<W>& t, const VN<W>& tmax) {
+#if WT_AVX512
+    if constexpr (W == 16) {
+        __mmask8 k[2];
+        for (int i = 0; i < 2; ++i) {
+            const __mmask8 pos = _mm512_mask_cmp_pd_mask(static_cast<__mmask8>(m >> (8 * i)), t.v[i], _mm512_setzero_pd(), _CMP_GT_OQ);
+            k[i] = _mm512_mask_cmp_pd_mask(pos, t.v[i], tmax.v[i], _CMP_LT_OQ);
+        }
+        return _mm512_kunpackb(k[1], k[0]);
+    }
+#endif
+    using V = VN<W>;
+    return m & (t > V(0.0)) & (t < tmax);
+}
+
+// Moller-Trumbore with the division deferred: the barycentric tests compare u det and v det against
+// |det| (signs folded in), and only lanes that pass pay for t = (t det) / det. Returns the lanes of live
+// that hit closer than tmax, and their t.
+template <int W>
+WT_HOT Mask triangle_hit(const Triangle& tri, const V3N<W>& o, const V3N<W>& d, const VN<W>& tmax, Mask live, VN<W>& t) {
     using V = VN<W>;
     using V3 = V3N<W>;
     const V3 e1 = V3::splat(tri.e1.x, tri.e1.y, tri.e1.z), e2 = V3::splat(tri.e2.x, tri.e2.y, tri.e2.z);
@@ -160,10 +200,10 @@ WT_HOT VN<W> triangle_t(const Triangle& tri, const V3N<W>& o, const V3N<W>& d) {
     const V3 qv = cross(tv, e1);
     const V v = dot(d, qv) * sgn;
     const V lo = V(-kBarycentricSlack) * ad, hi = V(1 + kBarycentricSlack) * ad;
-    const Mask inside = (ad > V(0.0)) & (u >= lo) & (u <= hi) & (v >= lo) & (u + v <= hi);
-    if (!inside) return V(kInf);
-    const V t = dot(e2, qv) / det;
-    return select(inside & (t > V(0.0)) & isfinite(t), t, V(kInf));
+    const Mask inside = barycentric_inside<W>(live, ad, u, v, lo, hi);
+    if (!inside) return 0;
+    t = dot(e2, qv) / det;
+    return in_range<W>(inside, t, tmax);
 }
 
 // Depth-first over the flattened tree, near child first, for all lanes of the packet.
@@ -232,20 +272,20 @@ Mask traverse(const Bvh& bvh, Packet& p) {
             };
             if (nd.triangles_only) {  // meshes: the triangles sit at the prims' indices (bvh.cpp)
                 for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
-                    const V t = triangle_t<W>(bvh.triangles[i], o, d);
-                    const Mask closer = (t < tmax) & live;  // inactive and finished lanes have tmax = -1
+                    V t;  // inactive and finished lanes have tmax = -1
+                    const Mask closer = triangle_hit<W>(bvh.triangles[i], o, d, tmax, live, t);
                     if (closer) record(closer, t, i);
                 }
             } else {
                 for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
                     const Prim& pr = bvh.prims[i];
                     V t, ua, ub;
+                    Mask closer;
                     switch (pr.kind) {
-                        case PrimKind::Sphere: t = sphere_t<W>(bvh.spheres[pr.index], o, d); break;
-                        case PrimKind::Rect: t = rect_t<W>(bvh.rects[pr.index], o, d, tmax, ua, ub); break;
-                        default: t = triangle_t<W>(bvh.triangles[pr.index], o, d); break;
+                        case PrimKind::Sphere: t = sphere_t<W>(bvh.spheres[pr.index], o, d); closer = (t < tmax) & live; break;
+                        case PrimKind::Rect: t = rect_t<W>(bvh.rects[pr.index], o, d, tmax, ua, ub); closer = (t < tmax) & live; break;
+                        default: closer = triangle_hit<W>(bvh.triangles[pr.index], o, d, tmax, live, t); break;
                     }
-                    const Mask closer = (t < tmax) & live;
                     if (!closer) continue;
                     if (!AnyHit && pr.kind == PrimKind::Rect) {
                         select(closer, ua, V::load(p.a)).store(p.a);
