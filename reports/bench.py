@@ -65,38 +65,67 @@ def set_mi_threads(n):
     dr.set_thread_count(n)
 
 
+EQUAL_HEADER = (f"{'scene':16s} {'thr':>3s} {'tracer s':>9s} {'Mrays/s':>8s} {'camera':>7s} {'shadow':>7s} {'refl':>6s} "
+                f"{'refr':>6s} {'Mitsuba s':>9s} {'1st call':>8s} {'speed-up':>8s}")
+
+
+def _equal_row(s, threads, args, core, label=None) -> dict:
+    """One scene at equal spp on ``threads`` threads, the two renderers alternated run by run (so that both
+    see the same spells of noise from the machine's neighbours), then the median of each; printed."""
+    set_mi_threads(threads)
+    first, _ = mitsuba_run(s, args.spp, seed=99)
+    tt, mt, r = [], [], None
+    for _ in range(args.repeats):
+        ti, r = tracer_run(s, args.spp, threads, core)
+        mi_, _ = mitsuba_run(s, args.spp)
+        tt.append(ti)
+        mt.append(mi_)
+    t, m = statistics.median(tt), statistics.median(mt)
+    st = r.stats
+    row = {"scene": label or s.name, "threads": threads, "tracer_seconds": t, "mitsuba_seconds": m,
+           "mitsuba_first_call_seconds": first, "speedup": m / t, "rays_per_second": st["rays"] / t,
+           "rays": {k: st[f"{k}_rays"] for k in ("camera", "shadow", "reflection", "refraction")},
+           "bvh_seconds": st["bvh_seconds"], "primitives": st["primitives"]}
+    rk = {k: v / t / 1e6 for k, v in row["rays"].items()}
+    print(f"{row['scene']:16s} {threads:3d} {t:9.3f} {row['rays_per_second'] / 1e6:8.1f} {rk['camera']:7.1f} "
+          f"{rk['shadow']:7.1f} {rk['reflection']:6.1f} {rk['refraction']:6.1f} {m:9.3f} {first:8.3f} "
+          f"{row['speedup']:7.2f}x", flush=True)
+    return row
+
+
 def part_equal_spp(paths, args) -> list[dict]:
     import scenes
     import tracer
     rows = []
     print(f"\n== Equal spp: {args.size} x {args.size}, {args.spp} jittered spp, median of {args.repeats} ==")
-    print(f"{'scene':16s} {'thr':>3s} {'tracer s':>9s} {'Mrays/s':>8s} {'camera':>7s} {'shadow':>7s} {'refl':>6s} "
-          f"{'refr':>6s} {'Mitsuba s':>9s} {'1st call':>8s} {'speed-up':>8s}")
+    print(EQUAL_HEADER)
     for p in paths:
         s = resized(scenes.load(p), args.size, args.size)
         core = tracer.prepare(s)
         for threads in (1, 2):
-            set_mi_threads(threads)
-            first, _ = mitsuba_run(s, args.spp, seed=99)
-            # Alternate the two renderers run by run, so that both see the same spells of noise from
-            # the machine's neighbours; then the median of each.
-            tt, mt, r = [], [], None
-            for _ in range(args.repeats):
-                ti, r = tracer_run(s, args.spp, threads, core)
-                mi_, _ = mitsuba_run(s, args.spp)
-                tt.append(ti)
-                mt.append(mi_)
-            t, m = statistics.median(tt), statistics.median(mt)
-            st = r.stats
-            row = {"scene": s.name, "threads": threads, "tracer_seconds": t, "mitsuba_seconds": m,
-                   "mitsuba_first_call_seconds": first, "speedup": m / t, "rays_per_second": st["rays"] / t,
-                   "rays": {k: st[f"{k}_rays"] for k in ("camera", "shadow", "reflection", "refraction")},
-                   "bvh_seconds": st["bvh_seconds"]}
-            rows.append(row)
-            rk = {k: v / t / 1e6 for k, v in row["rays"].items()}
-            print(f"{s.name:16s} {threads:3d} {t:9.3f} {row['rays_per_second'] / 1e6:8.1f} {rk['camera']:7.1f} "
-                  f"{rk['shadow']:7.1f} {rk['reflection']:6.1f} {rk['refraction']:6.1f} {m:9.3f} {first:8.3f} "
-                  f"{row['speedup']:7.2f}x", flush=True)
+            rows.append(_equal_row(s, threads, args, core))
+    set_mi_threads(2)
+    return rows
+
+
+def part_mesh_controls(paths, args) -> list[dict]:
+    """Each scene with a mesh, timed again without its meshes (two threads, as the 3x target): where the
+    ratio stays the same, the mesh is not what holds the scene below it. Not a canonical scene, not gated."""
+    import scenes
+    import tracer
+    from scenes.model import Mesh
+    rows = []
+    for p in paths:
+        s = resized(scenes.load(p), args.size, args.size)
+        rest = tuple(sh for sh in s.shapes if not isinstance(sh, Mesh))
+        if len(rest) == len(s.shapes) or not rest:
+            continue
+        if not rows:
+            print(f"\n== Control: the mesh scenes without their meshes (two threads, median of {args.repeats}) ==")
+            print(EQUAL_HEADER)
+        c = dataclasses.replace(s, shapes=rest)
+        row = _equal_row(c, 2, args, tracer.prepare(c), label=f"{s.name}-mesh")
+        rows.append({**row, "of": s.name})
     set_mi_threads(2)
     return rows
 
@@ -405,7 +434,7 @@ def part_embree(args) -> dict:
     return out
 
 
-def targets(eq_rows, table, scaling, embree=None, recorder=None) -> list[dict]:
+def targets(eq_rows, table, scaling, embree=None, recorder=None, controls=()) -> list[dict]:
     out = []
     two = [r for r in eq_rows if r["threads"] == 2]
     spheres = [r for r in two if r["scene"] not in ("mesh_knot", "glass_prism")]
@@ -419,7 +448,9 @@ def targets(eq_rows, table, scaling, embree=None, recorder=None) -> list[dict]:
         # Issue 16's goal (the moonshot is 5x); it was 2x before.
         out.append({"target": ">= 3x Mitsuba llvm at equal spp on every canonical scene (two threads)", "measured":
                     f"worst {worst['speedup']:.2f}x ({worst['scene']}), median "
-                    f"{statistics.median(r['speedup'] for r in two):.2f}x", "met": worst["speedup"] >= 3})
+                    f"{statistics.median(r['speedup'] for r in two):.2f}x"
+                    + "".join(f"; {c['of']} without its mesh {c['speedup']:.2f}x" for c in controls),
+                    "met": worst["speedup"] >= 3})
     if table:
         ok = [r for r in table if r["tracer_error_at_equal_time"] is not None]
         lower = sum(r["tracer_error_at_equal_time"] < r["mitsuba_error_at_equal_time"] for r in ok)
@@ -499,6 +530,7 @@ def main(argv=None) -> int:
     OUT.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     eq = part_equal_spp(paths, args) if "equal" not in args.skip else []
+    controls = part_mesh_controls(paths, args) if "equal" not in args.skip else []
     err, table = part_error_time(paths, args) if "error" not in args.skip else ({}, [])
     scaling = part_scaling(args) if "scaling" not in args.skip else {}
     embree = part_embree(args) if "embree" not in args.skip else {}
@@ -507,10 +539,10 @@ def main(argv=None) -> int:
     summary = summarize(err, args.spps)
     result = {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "machine": machine(),
               "versions": versions(), "settings": {k: v for k, v in vars(args).items() if k not in ("out",)},
-              "equal_spp": eq, "scenes": err, "table": table, "summary": summary if err else {},
+              "equal_spp": eq, "equal_spp_mesh_controls": controls, "scenes": err, "table": table, "summary": summary if err else {},
               "scaling": scaling, "embree": embree, "recorder": recorder, "against": against,
               "seconds": time.perf_counter() - t0}
-    result["targets"] = targets(eq, table, scaling, embree, recorder)
+    result["targets"] = targets(eq, table, scaling, embree, recorder, controls)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))
     print("\n== Targets (measured, not asserted) ==")

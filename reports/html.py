@@ -40,7 +40,8 @@ def bench_charts(bench: dict | None) -> dict:
     if not bench:
         return {}
     out = {"scenes": [], "summary": None, "scaling": [], "table": bench.get("table", []),
-           "equal_spp": bench.get("equal_spp", []), "targets": bench.get("targets", []),
+           "equal_spp": bench.get("equal_spp", []), "equal_spp_mesh_controls": bench.get("equal_spp_mesh_controls", []),
+           "targets": bench.get("targets", []),
            "settings": bench.get("settings", {})}
     summary = []
     for name, data in sorted(bench.get("scenes", {}).items()):

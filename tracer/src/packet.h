@@ -21,6 +21,14 @@ struct alignas(64) Packet {
     // stale), and the hit records are reset.
     void finish() {
         const V zero(0.0);
+        static_assert(kLanes < 32, "a lane mask of kLanes bits");
+        if (active != (1u << kLanes) - 1) finish_inactive();
+        store_where((1u << kLanes) - 1, -1, prim);
+        zero.store(a);
+        zero.store(b);
+    }
+    void finish_inactive() {  // a packet with every lane active (most camera packets) has nothing to clear
+        const V zero(0.0);
         select(active, V::load(ox), zero).store(ox);
         select(active, V::load(oy), zero).store(oy);
         select(active, V::load(oz), zero).store(oz);
@@ -28,10 +36,6 @@ struct alignas(64) Packet {
         select(active, V::load(dy), zero).store(dy);
         select(active, V::load(dz), V(1.0)).store(dz);
         select(active, V::load(tmax), V(-1.0)).store(tmax);
-        static_assert(kLanes < 32, "a lane mask of kLanes bits");
-        store_where((1u << kLanes) - 1, -1, prim);
-        zero.store(a);
-        zero.store(b);
     }
 };
 

@@ -636,7 +636,9 @@ struct TileTracer {
         const int tw = x1 - x0, th = y1 - y0, npix = tw * th, spp = st.spp;
         const int k = static_cast<int>(std::lround(std::sqrt(static_cast<double>(spp))));
         const bool square = k * k == spp;
-        sums.assign(npix, PixelSums{});
+        // Whole packets per pixel (below) write every sum they read; the other path adds into zeros.
+        if (spp % kLanes == 0) sums.resize(npix);
+        else sums.assign(npix, PixelSums{});
         keys.resize(npix);
         for (int j = 0; j < npix; ++j) {
             const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * c.width + (x0 + j % tw);
@@ -670,7 +672,11 @@ struct TileTracer {
             for (int j = 0; j < npix; ++j) {
                 const double x = x0 + j % tw, y = y0 + j / tw;
                 V3 sum = V3::splat(0, 0, 0), sum2 = sum;
-                V3 csum[kComponents] = {sum, sum, sum}, csum2[kComponents] = {sum, sum, sum};
+                // The components' sums are kept only from the pixel's first packet with light other than
+                // direct (split): until then each sample's value is its direct component, so sum and sum2
+                // are the direct sums, and most pixels never need the others.
+                V3 csum[kComponents], csum2[kComponents];
+                bool split = false;
                 unsigned used_px = 0;
                 V occ(0.0);
                 int refl = 0, refr = 0;
@@ -701,17 +707,26 @@ struct TileTracer {
                     }
                     trace_camera(px, py, kLanes);
                     const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
+                    const V3 before = sum, before2 = sum2;
+                    // (In this order, as before: GCC contracts a product into an FMA or not by where its uses
+                    // are, and the image's sums must not change with this code.)
                     sum = sum + L;
                     sum2 = sum2 + L * L;
                     used_px |= acc.used;
-                    if (acc.used & ~1u) {  // direct alone is the sample itself: summed once, below
+                    if (acc.used & ~1u) {
+                        if (!split) {  // the sums so far are those of direct light (adding zeros is exact)
+                            split = true;
+                            csum[0] = before;
+                            csum2[0] = before2;
+                            for (int q = 1; q < kComponents; ++q) csum[q] = csum2[q] = V3::splat(0, 0, 0);
+                        }
                         for (unsigned used = acc.used; used; used &= used - 1) {
                             const int q = __builtin_ctz(used);
                             const V3 C = V3::load(acc.C[q][0], acc.C[q][1], acc.C[q][2]);
                             csum[q] = csum[q] + C;
                             csum2[q] = csum2[q] + C * C;
                         }
-                    } else if (acc.used) {
+                    } else if (acc.used && split) {  // direct alone is the sample itself
                         csum[0] = csum[0] + L;
                         csum2[0] = csum2[0] + L * L;
                     }
