@@ -194,9 +194,10 @@ struct TileTracer {
         const V t = V::load(p.tmax);
         const V3 h = o + d * t;  // hit points
         alignas(64) double hx[kLanes], hy[kLanes], hz[kLanes];
-        h.store(hx, hy, hz);
         alignas(64) double nx[kLanes], ny[kLanes], nz[kLanes], c0[kLanes], c1[kLanes], c2[kLanes];
         alignas(64) double ior_in[kLanes], ior_out[kLanes];
+        V3 n, c;  // per lane: the normal and the albedo; and the indices of refraction
+        V n_in, n_out;
         Mask diffuse = 0, mirror = 0, glass = 0, missed = 0;
         // Every lane on one flat primitive (most packets on meshes, walls and floors): one lookup; a
         // checkerboard's squares for all lanes at once (the per-lane albedo_at, vectorised: the same
@@ -207,21 +208,21 @@ struct TileTracer {
             const Prim& prim = s.bvh.prims[first];
             const Material& m = s.materials[s.shape_material[prim.shape]];
             if (prim.kind != PrimKind::Sphere && (m.kind != MatKind::Checker || prim.kind == PrimKind::Rect)) {
-                const Vec3 n = prim.kind == PrimKind::Rect ? s.bvh.rects[prim.index].n : s.bvh.triangle_normal(prim.index);
-                V3::splat(n.x, n.y, n.z).store(nx, ny, nz);
+                const Vec3 pn = prim.kind == PrimKind::Rect ? s.bvh.rects[prim.index].n : s.bvh.triangle_normal(prim.index);
+                n = V3::splat(pn.x, pn.y, pn.z);
                 if (m.kind == MatKind::Checker) {
                     const Rect& rc = s.bvh.rects[prim.index];
                     const V parity = checker_parity(V::load(p.a), V::load(p.b), rc.hu, rc.hv, m.square);
                     const Mask odd = ~(parity != V(1.0));  // NaN: not odd
                     const V3 a0 = V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z);
                     const V3 a1 = V3::splat(m.albedo1.x, m.albedo1.y, m.albedo1.z);
-                    select(odd, a1, a0).store(c0, c1, c2);
+                    c = select(odd, a1, a0);
                 } else {
-                    V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z).store(c0, c1, c2);
+                    c = V3::splat(m.albedo0.x, m.albedo0.y, m.albedo0.z);
                 }
                 const bool is_glass = m.kind == MatKind::Glass;
-                V(is_glass ? m.ior_inside : 1.0).store(ior_in);
-                V(is_glass ? m.ior_outside : 1.0).store(ior_out);
+                n_in = V(is_glass ? m.ior_inside : 1.0);
+                n_out = V(is_glass ? m.ior_outside : 1.0);
                 switch (m.kind) {
                     case MatKind::Mirror: mirror = p.active; break;
                     case MatKind::Glass: glass = p.active; break;
@@ -238,6 +239,7 @@ struct TileTracer {
             }
         }
         if (gather) {  // misses and inactive lanes keep harmless values
+            h.store(hx, hy, hz);
             for (int k = 0; k < kLanes; ++k) {
                 nx[k] = ny[k] = 0; nz[k] = 1; c0[k] = c1[k] = c2[k] = 0; ior_in[k] = ior_out[k] = 1;
             }
@@ -263,18 +265,28 @@ struct TileTracer {
                 acc.shape[k] = static_cast<int32_t>(prim.shape);
                 acc.material[k] = static_cast<int32_t>(m.kind);
             }
-            const Vec3 n = prim.kind == PrimKind::Sphere
-                               ? normalize(Vec3{hx[k], hy[k], hz[k]} - s.bvh.spheres[prim.index].c)
-                               : ln;
-            nx[k] = n.x; ny[k] = n.y; nz[k] = n.z;
-            Vec3 c = m.albedo0;
+            const Vec3 nk = prim.kind == PrimKind::Sphere
+                                ? normalize(Vec3{hx[k], hy[k], hz[k]} - s.bvh.spheres[prim.index].c)
+                                : ln;
+            nx[k] = nk.x; ny[k] = nk.y; nz[k] = nk.z;
+            Vec3 ck = m.albedo0;
             switch (m.kind) {
-                case MatKind::Checker: c = albedo_at(m, p.prim[k], p.a[k], p.b[k]); [[fallthrough]];
+                case MatKind::Checker: ck = albedo_at(m, p.prim[k], p.a[k], p.b[k]); [[fallthrough]];
                 case MatKind::Diffuse: diffuse |= 1u << k; break;
                 case MatKind::Mirror: mirror |= 1u << k; break;
                 case MatKind::Glass: glass |= 1u << k; ior_in[k] = m.ior_inside; ior_out[k] = m.ior_outside; break;
             }
-            c0[k] = c.x; c1[k] = c.y; c2[k] = c.z;
+            c0[k] = ck.x; c1[k] = ck.y; c2[k] = ck.z;
+        }
+        if (gather) {
+            n = V3::load(nx, ny, nz);
+            c = V3::load(c0, c1, c2);
+            n_in = V::load(ior_in);
+            n_out = V::load(ior_out);
+        } else if constexpr (kRecord) {  // the recorded lane reads the arrays
+            h.store(hx, hy, hz);
+            n.store(nx, ny, nz);
+            c.store(c0, c1, c2);
         }
         const V3 w = V3::load(r.w[0], r.w[1], r.w[2]);
         if (missed) {
@@ -286,7 +298,6 @@ struct TileTracer {
                                       (missed >> rec_lane) & 1u, (diffuse >> rec_lane) & 1u);
         }
         if (!(diffuse | mirror | glass)) return;
-        const V3 n = V3::load(nx, ny, nz);
         const V cos_d = dot(d, n);
         const Mask front = cos_d < V(0.0);
         if constexpr (kRecord) {
@@ -300,14 +311,12 @@ struct TileTracer {
         const V3 nf = select(front, n, V3{-n.x, -n.y, -n.z});  // faces the incoming ray
         // The spawn offset (geometry.h): relative to the hit point's magnitude and distance.
         const V eps = V(kRelativeOffset) * max(max(max(abs(h.x), abs(h.y)), max(abs(h.z), t)), V(1e-300));
-        const V3 c = V3::load(c0, c1, c2);
         if (diffuse) {
             const V3 origin = (s.settings.faults & kShadowNoOffset) ? h : h + nf * eps;
             shade_diffuse(depth, diffuse, w, origin, nf, c, comp);
         }
         if ((mirror | glass) && depth < s.settings.max_depth)
-            spawn_specular(depth, mirror, glass, w, d, h, nf, cos_d, front, eps, c, V::load(ior_in), V::load(ior_out),
-                           comp);
+            spawn_specular(depth, mirror, glass, w, d, h, nf, cos_d, front, eps, c, n_in, n_out, comp);
         // Otherwise a specular hit at the depth limit is black, as in pbrt's Whitted integrator and Mitsuba's.
         if constexpr (kRecord) {
             if (node >= 0 && (((mirror | glass) >> rec_lane) & 1u) && depth >= s.settings.max_depth)
