@@ -242,11 +242,6 @@ Mask traverse(const Bvh& bvh, Packet& p) {
     uint32_t node = 0;
     while (true) {
         const BvhNode& nd = bvh.nodes[node];
-        if (nd.triangles_only) {  // start the leaf's triangle loads while its box is tested
-            const char* t = reinterpret_cast<const char*>(bvh.triangles.data() + nd.first);
-            __builtin_prefetch(t);
-            __builtin_prefetch(t + 64);
-        }
         const Mask m = (ordered ? box_mask_ordered<W>(nd, r, tmax_f, near, far) : box_mask<W>(nd, r, tmax_f)) & live;
         if (m) {
             if (nd.count == 0) {
