@@ -65,7 +65,7 @@ def set_mi_threads(n):
     dr.set_thread_count(n)
 
 
-EQUAL_HEADER = (f"{'scene':16s} {'thr':>3s} {'tracer s':>9s} {'Mrays/s':>8s} {'camera':>7s} {'shadow':>7s} {'refl':>6s} "
+EQUAL_HEADER = (f"{'scene':23s} {'thr':>3s} {'tracer s':>9s} {'Mrays/s':>8s} {'camera':>7s} {'shadow':>7s} {'refl':>6s} "
                 f"{'refr':>6s} {'Mitsuba s':>9s} {'1st call':>8s} {'speed-up':>8s}")
 
 
@@ -87,7 +87,7 @@ def _equal_row(s, threads, args, core, label=None) -> dict:
            "rays": {k: st[f"{k}_rays"] for k in ("camera", "shadow", "reflection", "refraction")},
            "bvh_seconds": st["bvh_seconds"], "primitives": st["primitives"]}
     rk = {k: v / t / 1e6 for k, v in row["rays"].items()}
-    print(f"{row['scene']:16s} {threads:3d} {t:9.3f} {row['rays_per_second'] / 1e6:8.1f} {rk['camera']:7.1f} "
+    print(f"{row['scene']:23s} {threads:3d} {t:9.3f} {row['rays_per_second'] / 1e6:8.1f} {rk['camera']:7.1f} "
           f"{rk['shadow']:7.1f} {rk['reflection']:6.1f} {rk['refraction']:6.1f} {m:9.3f} {first:8.3f} "
           f"{row['speedup']:7.2f}x", flush=True)
     return row
@@ -108,24 +108,25 @@ def part_equal_spp(paths, args) -> list[dict]:
     return rows
 
 
-def part_mesh_controls(paths, args) -> list[dict]:
-    """Each scene with a mesh, timed again without its meshes (two threads, as the 3x target): where the
-    ratio stays the same, the mesh is not what holds the scene below it. Not a canonical scene, not gated."""
+def part_controls(paths, args) -> list[dict]:
+    """Each scene with meshes or spheres, timed again without them (two threads, as the 3x target): how much
+    of each renderer's time, and of the ratio, those shapes account for. Not canonical scenes, not gated."""
     import scenes
     import tracer
-    from scenes.model import Mesh
+    from scenes.model import Mesh, Sphere
     rows = []
     for p in paths:
         s = resized(scenes.load(p), args.size, args.size)
-        rest = tuple(sh for sh in s.shapes if not isinstance(sh, Mesh))
-        if len(rest) == len(s.shapes) or not rest:
-            continue
-        if not rows:
-            print(f"\n== Control: the mesh scenes without their meshes (two threads, median of {args.repeats}) ==")
-            print(EQUAL_HEADER)
-        c = dataclasses.replace(s, shapes=rest)
-        row = _equal_row(c, 2, args, tracer.prepare(c), label=f"{s.name}-mesh")
-        rows.append({**row, "of": s.name})
+        for kind, cls in (("mesh", Mesh), ("spheres", Sphere)):
+            rest = tuple(sh for sh in s.shapes if not isinstance(sh, cls))
+            if len(rest) == len(s.shapes) or not rest:
+                continue
+            if not rows:
+                print(f"\n== Control: scenes without their meshes or spheres (two threads, median of {args.repeats}) ==")
+                print(EQUAL_HEADER)
+            c = dataclasses.replace(s, shapes=rest)
+            row = _equal_row(c, 2, args, tracer.prepare(c), label=f"{s.name}-{kind}")
+            rows.append({**row, "of": s.name, "without": kind})
     set_mi_threads(2)
     return rows
 
@@ -449,7 +450,8 @@ def targets(eq_rows, table, scaling, embree=None, recorder=None, controls=()) ->
         out.append({"target": ">= 3x Mitsuba llvm at equal spp on every canonical scene (two threads)", "measured":
                     f"worst {worst['speedup']:.2f}x ({worst['scene']}), median "
                     f"{statistics.median(r['speedup'] for r in two):.2f}x"
-                    + "".join(f"; {c['of']} without its mesh {c['speedup']:.2f}x" for c in controls),
+                    + "".join(f"; {c['of']} without its {c['without']} {c['speedup']:.2f}x" for c in controls
+                              if c["without"] == "mesh"),
                     "met": worst["speedup"] >= 3})
     if table:
         ok = [r for r in table if r["tracer_error_at_equal_time"] is not None]
@@ -530,7 +532,7 @@ def main(argv=None) -> int:
     OUT.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     eq = part_equal_spp(paths, args) if "equal" not in args.skip else []
-    controls = part_mesh_controls(paths, args) if "equal" not in args.skip else []
+    controls = part_controls(paths, args) if "equal" not in args.skip else []
     err, table = part_error_time(paths, args) if "error" not in args.skip else ({}, [])
     scaling = part_scaling(args) if "scaling" not in args.skip else {}
     embree = part_embree(args) if "embree" not in args.skip else {}
@@ -539,7 +541,7 @@ def main(argv=None) -> int:
     summary = summarize(err, args.spps)
     result = {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "machine": machine(),
               "versions": versions(), "settings": {k: v for k, v in vars(args).items() if k not in ("out",)},
-              "equal_spp": eq, "equal_spp_mesh_controls": controls, "scenes": err, "table": table, "summary": summary if err else {},
+              "equal_spp": eq, "equal_spp_controls": controls, "scenes": err, "table": table, "summary": summary if err else {},
               "scaling": scaling, "embree": embree, "recorder": recorder, "against": against,
               "seconds": time.perf_counter() - t0}
     result["targets"] = targets(eq, table, scaling, embree, recorder, controls)

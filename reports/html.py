@@ -40,7 +40,7 @@ def bench_charts(bench: dict | None) -> dict:
     if not bench:
         return {}
     out = {"scenes": [], "summary": None, "scaling": [], "table": bench.get("table", []),
-           "equal_spp": bench.get("equal_spp", []), "equal_spp_mesh_controls": bench.get("equal_spp_mesh_controls", []),
+           "equal_spp": bench.get("equal_spp", []), "equal_spp_controls": bench.get("equal_spp_controls", []),
            "targets": bench.get("targets", []),
            "settings": bench.get("settings", {})}
     summary = []

@@ -114,20 +114,22 @@ def test_stability_sweeps_run_and_mark_failures(tmp_path):
     assert all(row["finite"] and row["as_documented"] for row in data["stress"]), data["stress"]
 
 
-def test_mesh_controls_render_the_mesh_scenes_without_their_meshes():
-    """The bench's control rows: each scene with a mesh, again with the meshes removed, both renderers timed;
-    scenes without a mesh get none, and the rows stay out of the 3x target's worst case."""
+def test_controls_render_scenes_without_their_meshes_or_spheres():
+    """The bench's control rows: each scene with meshes or spheres, again without them, both renderers timed;
+    a scene with neither (or with nothing else) gets none, and the rows stay out of the 3x target's worst case."""
     import argparse
 
-    from reports.bench import part_mesh_controls, targets
+    from reports.bench import part_controls, targets
     args = argparse.Namespace(size=24, spp=1, repeats=1)
     paths = [ROOT / "scenes/canonical" / f"{n}.toml" for n in ("glass_prism", "hard_shadow", "mesh_knot")]
-    rows = part_mesh_controls(paths, args)
-    assert [r["of"] for r in rows] == ["glass_prism", "mesh_knot"]
-    assert [r["primitives"] for r in rows] == [1, 1]  # the floor alone
+    rows = part_controls([*paths, ROOT / "scenes/stress/tangent_ray.toml"], args)  # a sphere alone: no control
+    assert [(r["of"], r["without"]) for r in rows] == [("glass_prism", "mesh"), ("hard_shadow", "spheres"),
+                                                       ("mesh_knot", "mesh")]
+    assert [r["primitives"] for r in rows] == [1, 1, 1]  # the floor alone
     assert all(r["threads"] == 2 and r["tracer_seconds"] > 0 and r["mitsuba_seconds"] > 0 for r in rows)
     assert all(r["rays"]["camera"] == 24 * 24 for r in rows)
     fast = {"scene": "x", "threads": 2, "speedup": 10.0, "rays_per_second": 1e9}
     slow = [{**r, "speedup": 0.5} for r in rows]
     (t3,) = [t for t in targets([fast], [], {}, controls=slow) if "3x Mitsuba" in t["target"]]
     assert t3["met"] and "glass_prism without its mesh 0.50x" in t3["measured"]
+    assert "hard_shadow" not in t3["measured"]
