@@ -209,7 +209,9 @@ WT_HOT Mask triangle_hit(const Triangle& tri, const V3N<W>& o, const V3N<W>& d, 
 // Depth-first over the flattened tree, near child first, for all lanes of the packet.
 // Closest hit: the lanes' tmax shrink as hits are found. Any hit: a lane leaves the packet at its first
 // hit. Returns the lanes that hit something (as packet lanes).
-template <bool AnyHit, int W>
+// Ordered: the walk for packets whose lanes share their direction signs (nearly all); the other, for the
+// rest, is taken when the signs turn out mixed.
+template <bool AnyHit, int W, bool Ordered = true>
 Mask traverse(const Bvh& bvh, Packet& p) {
     using V = VN<W>;
     using V3 = V3N<W>;
@@ -233,6 +235,9 @@ Mask traverse(const Bvh& bvh, Packet& p) {
         near[a] = neg ? 3 + a : a;
         far[a] = neg ? a : 3 + a;
     }
+    if constexpr (Ordered) {
+        if (!ordered) return traverse<AnyHit, W, false>(bvh, p);
+    }
     if (!ordered) {  // mixed signs: near child by one lane's signs
         const int lane0 = __builtin_ctz(live);
         negative = unsigned(dx[lane0] < 0) | unsigned(dy[lane0] < 0) << 1 | unsigned(dz[lane0] < 0) << 2;
@@ -242,7 +247,7 @@ Mask traverse(const Bvh& bvh, Packet& p) {
     uint32_t node = 0;
     while (true) {
         const BvhNode& nd = bvh.nodes[node];
-        const Mask m = (ordered ? box_mask_ordered<W>(nd, r, tmax_f, near, far) : box_mask<W>(nd, r, tmax_f)) & live;
+        const Mask m = (Ordered ? box_mask_ordered<W>(nd, r, tmax_f, near, far) : box_mask<W>(nd, r, tmax_f)) & live;
         if (m) {
             if (nd.count == 0) {
                 // Near child first, by the direction signs of one lane (the rays are coherent); selects,
