@@ -204,7 +204,14 @@ struct TileTracer {
         // operations, so the same albedo).
         const int32_t first = p.active ? p.prim[__builtin_ctz(p.active)] : -1;
         Mask gather = p.active;
-        if (first >= 0 && (lanes_equal(p.prim, first) & p.active) == p.active) {
+        if (first < 0 && (lanes_equal(p.prim, -1) & p.active) == p.active) {
+            // Every lane missed (the sky; a third of the knot's camera packets): the background alone.
+            missed = p.active;
+            gather = 0;
+            n = V3::splat(0, 0, 1);
+            c = V3::splat(0, 0, 0);
+            n_in = n_out = V(1.0);
+        } else if (first >= 0 && (lanes_equal(p.prim, first) & p.active) == p.active) {
             const Prim& prim = s.bvh.prims[first];
             const Material& m = s.materials[s.shape_material[prim.shape]];
             if (prim.kind != PrimKind::Sphere && (m.kind != MatKind::Checker || prim.kind == PrimKind::Rect)) {
