@@ -199,9 +199,6 @@ struct TileTracer {
         V3 n, c;  // per lane: the normal and the albedo; and the indices of refraction
         V n_in, n_out;
         Mask diffuse = 0, mirror = 0, glass = 0, missed = 0;
-        // Every lane on one flat primitive (most packets on meshes, walls and floors): one lookup; a
-        // checkerboard's squares for all lanes at once (the per-lane albedo_at, vectorised: the same
-        // operations, so the same albedo).
         const int32_t first = p.active ? p.prim[__builtin_ctz(p.active)] : -1;
         Mask gather = p.active;
         if (first < 0 && (lanes_equal(p.prim, -1) & p.active) == p.active) {
@@ -212,10 +209,14 @@ struct TileTracer {
             c = V3::splat(0, 0, 0);
             n_in = n_out = V(1.0);
         } else if (first >= 0 && (lanes_equal(p.prim, first) & p.active) == p.active) {
+            // Every lane on one flat primitive (most packets on meshes, walls and floors): one lookup; a
+            // checkerboard's squares for all lanes at once (the per-lane albedo_at, vectorised: the same
+            // operations, so the same albedo).
             const Prim& prim = s.bvh.prims[first];
             const Material& m = s.materials[s.shape_material[prim.shape]];
             if (prim.kind != PrimKind::Sphere && (m.kind != MatKind::Checker || prim.kind == PrimKind::Rect)) {
-                const Vec3 pn = prim.kind == PrimKind::Rect ? s.bvh.rects[prim.index].n : s.bvh.triangle_normal(prim.index);
+                const Vec3 pn =
+                    prim.kind == PrimKind::Rect ? s.bvh.rects[prim.index].n : s.bvh.triangle_normal(prim.index);
                 n = V3::splat(pn.x, pn.y, pn.z);
                 if (m.kind == MatKind::Checker) {
                     const Rect& rc = s.bvh.rects[prim.index];
@@ -245,47 +246,45 @@ struct TileTracer {
                 gather = 0;
             }
         }
-        if (gather) {  // misses and inactive lanes keep harmless values
+        if (gather) {  // lane by lane; misses and inactive lanes keep harmless values
             h.store(hx, hy, hz);
             for (int k = 0; k < kLanes; ++k) {
                 nx[k] = ny[k] = 0; nz[k] = 1; c0[k] = c1[k] = c2[k] = 0; ior_in[k] = ior_out[k] = 1;
             }
-        }
-        // Neighbouring lanes often share a primitive: its lookups (and a flat one's normal) are made once.
-        int32_t last = -1;
-        const Prim* lp = nullptr;
-        const Material* lm = nullptr;
-        Vec3 ln{};
-        for (Mask lanes = gather; lanes; lanes &= lanes - 1) {
-            const int k = __builtin_ctz(lanes);
-            if (p.prim[k] < 0) { missed |= 1u << k; continue; }
-            if (p.prim[k] != last) {
-                last = p.prim[k];
-                lp = &s.bvh.prims[last];
-                lm = &s.materials[s.shape_material[lp->shape]];
-                if (lp->kind == PrimKind::Rect) ln = s.bvh.rects[lp->index].n;
-                else if (lp->kind == PrimKind::Triangle) ln = s.bvh.triangle_normal(lp->index);
+            // Neighbouring lanes often share a primitive: its lookups (and a flat one's normal) are made once.
+            int32_t last = -1;
+            const Prim* lp = nullptr;
+            const Material* lm = nullptr;
+            Vec3 ln{};
+            for (Mask lanes = gather; lanes; lanes &= lanes - 1) {
+                const int k = __builtin_ctz(lanes);
+                if (p.prim[k] < 0) { missed |= 1u << k; continue; }
+                if (p.prim[k] != last) {
+                    last = p.prim[k];
+                    lp = &s.bvh.prims[last];
+                    lm = &s.materials[s.shape_material[lp->shape]];
+                    if (lp->kind == PrimKind::Rect) ln = s.bvh.rects[lp->index].n;
+                    else if (lp->kind == PrimKind::Triangle) ln = s.bvh.triangle_normal(lp->index);
+                }
+                const Prim& prim = *lp;
+                const Material& m = *lm;
+                if (depth == 0) {
+                    acc.shape[k] = static_cast<int32_t>(prim.shape);
+                    acc.material[k] = static_cast<int32_t>(m.kind);
+                }
+                const Vec3 nk = prim.kind == PrimKind::Sphere
+                                    ? normalize(Vec3{hx[k], hy[k], hz[k]} - s.bvh.spheres[prim.index].c)
+                                    : ln;
+                nx[k] = nk.x; ny[k] = nk.y; nz[k] = nk.z;
+                Vec3 ck = m.albedo0;
+                switch (m.kind) {
+                    case MatKind::Checker: ck = albedo_at(m, p.prim[k], p.a[k], p.b[k]); [[fallthrough]];
+                    case MatKind::Diffuse: diffuse |= 1u << k; break;
+                    case MatKind::Mirror: mirror |= 1u << k; break;
+                    case MatKind::Glass: glass |= 1u << k; ior_in[k] = m.ior_inside; ior_out[k] = m.ior_outside; break;
+                }
+                c0[k] = ck.x; c1[k] = ck.y; c2[k] = ck.z;
             }
-            const Prim& prim = *lp;
-            const Material& m = *lm;
-            if (depth == 0) {
-                acc.shape[k] = static_cast<int32_t>(prim.shape);
-                acc.material[k] = static_cast<int32_t>(m.kind);
-            }
-            const Vec3 nk = prim.kind == PrimKind::Sphere
-                                ? normalize(Vec3{hx[k], hy[k], hz[k]} - s.bvh.spheres[prim.index].c)
-                                : ln;
-            nx[k] = nk.x; ny[k] = nk.y; nz[k] = nk.z;
-            Vec3 ck = m.albedo0;
-            switch (m.kind) {
-                case MatKind::Checker: ck = albedo_at(m, p.prim[k], p.a[k], p.b[k]); [[fallthrough]];
-                case MatKind::Diffuse: diffuse |= 1u << k; break;
-                case MatKind::Mirror: mirror |= 1u << k; break;
-                case MatKind::Glass: glass |= 1u << k; ior_in[k] = m.ior_inside; ior_out[k] = m.ior_outside; break;
-            }
-            c0[k] = ck.x; c1[k] = ck.y; c2[k] = ck.z;
-        }
-        if (gather) {
             n = V3::load(nx, ny, nz);
             c = V3::load(c0, c1, c2);
             n_in = V::load(ior_in);
@@ -759,7 +758,7 @@ struct TileTracer {
                 ps.sum[0] = reduce_add(sum.x); ps.sum[1] = reduce_add(sum.y); ps.sum[2] = reduce_add(sum.z);
                 ps.sum2[0] = reduce_add(sum2.x); ps.sum2[1] = reduce_add(sum2.y); ps.sum2[2] = reduce_add(sum2.z);
                 ps.used = used_px;
-                // The others stay zero; direct light alone is the pixel itself (write_tile).
+                // The others are not read (write_tile): direct light alone is the pixel itself.
                 for (unsigned used = used_px == 1u ? 0u : used_px; used; used &= used - 1) {
                     const int q = __builtin_ctz(used);
                     ps.csum[q][0] = reduce_add(csum[q].x); ps.csum[q][1] = reduce_add(csum[q].y);
