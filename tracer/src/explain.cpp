@@ -2,7 +2,7 @@
 // that instantiates it, and the only one WT_RECORDER reaches (CMakeLists.txt).
 #include <vector>
 
-#include "tile.h"
+#include "pixels.h"
 
 namespace wt {
 
@@ -12,7 +12,7 @@ bool explain(const SceneData& scene, Recording& rec) {
     // (same generator keys, same strata, same packets when spp fills whole packets). At spp below kLanes
     // the render packs neighbouring pixels into one packet; a lane's result does not depend on its
     // neighbours (lanes never mix), so tracing the pixel alone gives the same values.
-    TileTracer<true> tracer(scene);
+    TileRenderer<true> tracer(scene);
     tracer.rec = &rec;
     rec.nodes.clear();
     std::vector<float> img(3), var(3), comps(3 * kComponents), cvar(3 * kComponents), fl(3);

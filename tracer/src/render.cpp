@@ -1,9 +1,9 @@
-// render(): the whole image, tiles spread over threads. The tracing itself is in tile.h.
+// render(): the whole image, tiles spread over threads. A tile's pixels are in pixels.h, its rays in tile.h.
 #include <atomic>
 #include <vector>
 
 #include "threads.h"
-#include "tile.h"
+#include "pixels.h"
 
 namespace wt {
 
@@ -14,7 +14,7 @@ bool render(const SceneData& scene, const Outputs& out, Control& control, RayCou
     std::atomic<int> next{0};
     std::vector<RayCounts> per_thread(std::max(1, std::min(scene.settings.threads, n_tiles)));
     auto work = [&](int t) {
-        TileTracer<false> tracer(scene);
+        TileRenderer<false> tracer(scene);
         for (int tile; (tile = next.fetch_add(1)) < n_tiles;) {
             if (control.cancel.load(std::memory_order_relaxed)) break;
             const int tx = tile % tiles_x, ty = tile / tiles_x;

@@ -1,0 +1,304 @@
+// A tile's pixels: where their samples fall, the camera packets that trace them (TileTracer, tile.h), and
+// each pixel's mean, variance and AOVs from the sums of its samples. render.cpp runs TileRenderer<false>
+// over the image's tiles; explain.cpp runs TileRenderer<true> on one pixel, the same samples recorded.
+#pragma once
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "sampler.h"
+#include "scene.h"
+#include "simd.h"
+#include "tile.h"
+
+namespace wt {
+namespace {
+
+constexpr int kTile = 16;
+
+template <bool kRecord>
+struct TileRenderer : TileTracer<kRecord> {
+    using Base = TileTracer<kRecord>;
+    using Base::Base;
+    using Base::acc;
+    using Base::counts;
+    using Base::pick_lane;
+    using Base::rec;
+    using Base::s;
+    using Base::trace_camera;
+
+    struct PixelSums {
+        double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, refl = 0, refr = 0, occ = 0;
+        double csum[kComponents][3] = {}, csum2[kComponents][3] = {};
+        unsigned used = 0;  // the components any of the pixel's samples has (bit q)
+    };
+    std::vector<PixelSums> sums;
+    std::vector<uint64_t> keys;  // per pixel of the tile: its generator's seed
+    std::vector<int> order;      // the tile's pixels in the order their samples are traced
+    std::vector<double> strata_x, strata_y;  // per sample index: its stratum's corner (or centre)
+
+    void render_tile(int x0, int y0, int x1, int y1, const Outputs& out) {
+        const Settings& st = s.settings;
+        const Camera& c = s.camera;
+        const int tw = x1 - x0, th = y1 - y0, npix = tw * th, spp = st.spp;
+        const int k = static_cast<int>(std::lround(std::sqrt(static_cast<double>(spp))));
+        const bool square = k * k == spp;
+        // Whole packets per pixel (below) write every sum they read; the other path adds into zeros.
+        if (spp % kLanes == 0) sums.resize(npix);
+        else sums.assign(npix, PixelSums{});
+        keys.resize(npix);
+        for (int j = 0; j < npix; ++j) {
+            const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * c.width + (x0 + j % tw);
+            keys[j] = mix64(st.seed ^ mix64((st.faults & kSharedSequence) ? 0 : pix));
+        }
+        // Samples in pixel-major order, kLanes at a time: a packet is the samples of one pixel (or of a few
+        // neighbouring ones at low spp), which are as coherent as rays get. Each pixel's generator runs
+        // through its samples in order.
+        const int64_t total = static_cast<int64_t>(npix) * spp;
+        // Each sample's offset in the pixel before jitter, in units of a stratum: centres are Mitsuba's
+        // unjittered stratified points; jittered samples add a uniform point in [0, 1)^2 of the stratum, or
+        // of the whole pixel when spp is not a square.
+        const bool strata = !st.jittered || square;
+        const int side = strata ? k : 1;
+        const V strata_side(static_cast<double>(side));
+        // x / side: for a power-of-two side (spp 1, 4, 16, 64, 256) the product by 1 / side is the same
+        // double and costs a fraction of the division.
+        const bool pow2_side = (side & (side - 1)) == 0;
+        const V inv_side(1.0 / side);
+        auto in_strata = [&](const V& f) { return pow2_side ? f * inv_side : f / strata_side; };
+        strata_x.resize(spp);
+        strata_y.resize(spp);
+        for (int i = 0; i < spp; ++i) {
+            const double centre = st.jittered ? 0.0 : 0.5;
+            strata_x[i] = strata ? i % k + centre : 0.0;
+            strata_y[i] = strata ? i / k + centre : 0.0;
+        }
+        if (spp % kLanes == 0) {  // whole packets per pixel: sums stay in vectors until the pixel is done
+            alignas(64) double px[kLanes], py[kLanes], u[kLanes], v[kLanes];
+            alignas(64) uint64_t z[kLanes];
+            for (int j = 0; j < npix; ++j) {
+                const double x = x0 + j % tw, y = y0 + j / tw;
+                V3 sum = V3::splat(0, 0, 0), sum2 = sum;
+                // The components' sums are kept only from the pixel's first packet with light other than
+                // direct (split): until then each sample's value is its direct component, so sum and sum2
+                // are the direct sums, and most pixels never need the others.
+                V3 csum[kComponents], csum2[kComponents];
+                bool split = false;
+                unsigned used_px = 0;
+                V occ(0.0);
+                int refl = 0, refr = 0;
+                for (int i0 = 0; i0 < spp; i0 += kLanes) {
+                    V fx = V::loadu(&strata_x[i0]), fy = V::loadu(&strata_y[i0]);
+                    if (st.jittered) {
+                        // Sample i uses outputs 2i and 2i + 1 of the pixel's generator.
+                        const uint64_t z0 = keys[j] + (2 * static_cast<uint64_t>(i0) + 1) * kGamma;
+                        for (int l = 0; l < kLanes; ++l) z[l] = z0 + static_cast<uint64_t>(2 * l) * kGamma;
+                        uniforms(z, u, v);
+                        if (st.faults) plant_sampler_faults(st.faults, u, v);
+                        fx = fx + V::load(u);
+                        fy = fy + V::load(v);
+                    }
+                    (V(x) + in_strata(fx)).store(px);
+                    (V(y) + in_strata(fy)).store(py);
+                    if (out.points) {  // the very points traced below
+                        const size_t base = out.index(static_cast<int>(x), static_cast<int>(y)) * spp + i0;
+                        for (int l = 0; l < kLanes; ++l) {
+                            out.points[2 * (base + l)] = px[l];
+                            out.points[2 * (base + l) + 1] = py[l];
+                        }
+                    }
+                    if constexpr (kRecord) {
+                        int ls[kLanes];
+                        for (int l = 0; l < kLanes; ++l) ls[l] = i0 + l;
+                        pick_lane(static_cast<int>(x), static_cast<int>(y), ls, kLanes);
+                    }
+                    trace_camera(px, py, kLanes);
+                    const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
+                    const V3 before = sum, before2 = sum2;
+                    // (In this order, as before: GCC contracts a product into an FMA or not by where its uses
+                    // are, and the image's sums must not change with this code.)
+                    sum = sum + L;
+                    sum2 = sum2 + L * L;
+                    used_px |= acc.used;
+                    if (acc.used & ~1u) {
+                        if (!split) {  // the sums so far are those of direct light (adding zeros is exact)
+                            split = true;
+                            csum[0] = before;
+                            csum2[0] = before2;
+                            for (int q = 1; q < kComponents; ++q) csum[q] = csum2[q] = V3::splat(0, 0, 0);
+                        }
+                        for (unsigned used = acc.used; used; used &= used - 1) {
+                            const int q = __builtin_ctz(used);
+                            const V3 C = V3::load(acc.C[q][0], acc.C[q][1], acc.C[q][2]);
+                            csum[q] = csum[q] + C;
+                            csum2[q] = csum2[q] + C * C;
+                        }
+                    } else if (acc.used && split) {  // direct alone is the sample itself
+                        csum[0] = csum[0] + L;
+                        csum2[0] = csum2[0] + L * L;
+                    }
+                    occ = occ + V::load(acc.occluded);
+                    refl += popcount(acc.reflection);
+                    refr += popcount(acc.refraction);
+                    if (i0 == 0) {  // a pixel's AOVs are its first sample's
+                        const size_t pix = out.index(static_cast<int>(x), static_cast<int>(y));
+                        out.shape_id[pix] = acc.shape[0];
+                        out.material[pix] = acc.material[0];
+                    }
+                }
+                PixelSums& ps = sums[j];
+                ps.sum[0] = reduce_add(sum.x); ps.sum[1] = reduce_add(sum.y); ps.sum[2] = reduce_add(sum.z);
+                ps.sum2[0] = reduce_add(sum2.x); ps.sum2[1] = reduce_add(sum2.y); ps.sum2[2] = reduce_add(sum2.z);
+                ps.used = used_px;
+                // The others are not read (write_tile): direct light alone is the pixel itself.
+                for (unsigned used = used_px == 1u ? 0u : used_px; used; used &= used - 1) {
+                    const int q = __builtin_ctz(used);
+                    ps.csum[q][0] = reduce_add(csum[q].x); ps.csum[q][1] = reduce_add(csum[q].y);
+                    ps.csum[q][2] = reduce_add(csum[q].z);
+                    ps.csum2[q][0] = reduce_add(csum2[q].x); ps.csum2[q][1] = reduce_add(csum2[q].y);
+                    ps.csum2[q][2] = reduce_add(csum2[q].z);
+                }
+                ps.refl = refl;
+                ps.refr = refr;
+                ps.occ = reduce_add(occ);
+            }
+            write_tile(x0, y0, tw, npix, out);
+            return;
+        }
+        // Pixels in blocks of about kLanes / spp (4 x 4 at spp 1, 2 x 2 at spp 4), row by row inside a block:
+        // a packet then covers a square patch rather than a strip of a row, and its rays part ways later.
+        // Each pixel's samples stay consecutive and in order, so the sums are those of any other order.
+        const int per = std::max(1, kLanes / spp);
+        const int bw = per >= 16 ? 4 : (per >= 4 ? 2 : per), bh = per >= 16 ? 4 : (per >= 8 ? 4 : (per >= 4 ? 2 : 1));
+        order.clear();
+        for (int by = 0; by < th; by += bh)
+            for (int bx = 0; bx < tw; bx += bw)
+                for (int y = by; y < std::min(th, by + bh); ++y)
+                    for (int x = bx; x < std::min(tw, bx + bw); ++x) order.push_back(y * tw + x);
+        int jo = 0, j = order[0], i = 0;  // the next lane's pixel (order[jo] = j in the tile) and sample
+        alignas(64) double px[kLanes], py[kLanes], fx[kLanes], fy[kLanes], u[kLanes], v[kLanes];
+        alignas(64) uint64_t z[kLanes];
+        int lane_pixel[kLanes], lane_sample[kLanes];
+        for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
+            const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
+            for (int l = 0; l < n; ++l) {
+                fx[l] = strata_x[i];
+                fy[l] = strata_y[i];
+                px[l] = x0 + j % tw;
+                py[l] = y0 + j / tw;
+                z[l] = keys[j] + (2 * static_cast<uint64_t>(i) + 1) * kGamma;
+                lane_pixel[l] = j;
+                lane_sample[l] = i;
+                if (++i == spp) {
+                    i = 0;
+                    if (++jo < npix) j = order[jo];
+                }
+            }
+            for (int l = n; l < kLanes; ++l) {
+                px[l] = px[0]; py[l] = py[0]; fx[l] = fx[0]; fy[l] = fy[0]; z[l] = z[0];
+            }
+            if (st.jittered) {
+                uniforms(z, u, v);
+                if (st.faults) plant_sampler_faults(st.faults, u, v);
+                (V::load(fx) + V::load(u)).store(fx);
+                (V::load(fy) + V::load(v)).store(fy);
+            }
+            (V::load(px) + in_strata(V::load(fx))).store(px);
+            (V::load(py) + in_strata(V::load(fy))).store(py);
+            if (out.points) {  // the very points traced below
+                for (int l = 0; l < n; ++l) {
+                    const int jj = lane_pixel[l];
+                    const size_t pix = out.index(x0 + jj % tw, y0 + jj / tw);
+                    out.points[2 * (pix * spp + lane_sample[l])] = px[l];
+                    out.points[2 * (pix * spp + lane_sample[l]) + 1] = py[l];
+                }
+            }
+            if constexpr (kRecord) {
+                // A packet may hold several pixels: only lanes of the wanted pixel are candidates.
+                int ls[kLanes];
+                for (int l = 0; l < n; ++l) {
+                    const int jj = lane_pixel[l];
+                    ls[l] = (x0 + jj % tw == rec->x && y0 + jj / tw == rec->y) ? lane_sample[l] : -1;
+                }
+                pick_lane(rec->x, rec->y, ls, n);
+            }
+            trace_camera(px, py, n);
+            for (int l = 0; l < n; ++l) {  // into the pixels' sums
+                const double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};
+                PixelSums& ps = sums[lane_pixel[l]];
+                for (int ch = 0; ch < 3; ++ch) { ps.sum[ch] += L[ch]; ps.sum2[ch] += L[ch] * L[ch]; }
+                ps.used |= acc.used;
+                for (unsigned used = acc.used; used; used &= used - 1)
+                    for (int q = __builtin_ctz(used), ch = 0; ch < 3; ++ch) {
+                        const double C = acc.C[q][ch][l];
+                        ps.csum[q][ch] += C;
+                        ps.csum2[q][ch] += C * C;
+                    }
+                ps.refl += (acc.reflection >> l) & 1u;
+                ps.refr += (acc.refraction >> l) & 1u;
+                ps.occ += acc.occluded[l];
+            }
+            for (int l = 0; l < n; ++l) {
+                if (lane_sample[l] != 0) continue;  // a pixel's AOVs are its first sample's
+                const int jj = lane_pixel[l];
+                const size_t pix = out.index(x0 + jj % tw, y0 + jj / tw);
+                out.shape_id[pix] = acc.shape[l];
+                out.material[pix] = acc.material[l];
+            }
+        }
+        write_tile(x0, y0, tw, npix, out);
+    }
+
+    // Each pixel's mean, the variance of the mean, and the AOV fractions, from the sums.
+    void write_tile(int x0, int y0, int tw, int npix, const Outputs& out) {
+        const int spp = s.settings.spp;
+        const double n = spp, inv_n = 1.0 / n, inv_var = n > 1 ? 1.0 / ((n - 1) * n) : 0.0;
+        const size_t plane = out_pixels(out) * 3;
+        // Multiplications by the reciprocals: twelve means and variances a pixel (the image and its three
+        // components), where divisions showed up in profiles of cheap scenes.
+        // A zero is not written (variances, AOV fractions): the buffers come zero-filled (scene.h), and
+        // untouched pages of them are never faulted in (at one sample a pixel, every variance is zero).
+        auto put = [](float& dst, float v) {
+            if (v != 0.0f) dst = v;
+        };
+        auto mean_var = [&](double sum, double sum2, float& mean_out, float& var_out) {
+            const double mean = sum * inv_n;
+            mean_out = static_cast<float>(mean);
+            put(var_out, static_cast<float>(std::max(0.0, sum2 - n * mean * mean) * inv_var));
+        };
+        for (int jj = 0; jj < npix; ++jj) {
+            const size_t pix = out.index(x0 + jj % tw, y0 + jj / tw);
+            const PixelSums& ps = sums[jj];
+            float* img = out.image + 3 * pix;
+            float* var = out.variance + 3 * pix;
+            for (int ch = 0; ch < 3; ++ch) mean_var(ps.sum[ch], ps.sum2[ch], img[ch], var[ch]);
+            for (int q = 0; q < kComponents; ++q) {
+                float* cm = out.components + q * plane + 3 * pix;
+                float* cv = out.component_variance + q * plane + 3 * pix;
+                if (!((ps.used >> q) & 1u)) {
+                    continue;  // the buffers come zero-filled (scene.h): a component without light is not written
+                } else if (ps.used == 1u) {  // direct light alone: the pixel itself
+                    for (int ch = 0; ch < 3; ++ch) cm[ch] = img[ch], put(cv[ch], var[ch]);
+                } else {
+                    for (int ch = 0; ch < 3; ++ch) mean_var(ps.csum[q][ch], ps.csum2[q][ch], cm[ch], cv[ch]);
+                }
+            }
+            // Finite doubles can still be beyond float32 (or their squares beyond double): counted, and
+            // refused by tracer.render, never passed on silently as Inf. A component is at most its pixel.
+            bool overflow = false;
+            for (int ch = 0; ch < 3; ++ch) overflow |= !std::isfinite(img[ch]) || !std::isfinite(var[ch]);
+            counts.overflowed += overflow;
+            put(out.reflection[pix], static_cast<float>(ps.refl * inv_n));
+            put(out.refraction[pix], static_cast<float>(ps.refr * inv_n));
+            put(out.occluded[pix], static_cast<float>(ps.occ * inv_n));
+        }
+    }
+
+    size_t out_pixels(const Outputs& out) const {
+        return static_cast<size_t>(out.w) * static_cast<size_t>(out.h);
+    }
+};
+
+}  // namespace
+}  // namespace wt
