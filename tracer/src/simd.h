@@ -18,6 +18,11 @@ namespace wt {
 
 using Mask = unsigned;  // bit k is lane k
 
+// Every helper here is a few instructions on values of several registers: always inlined, because GCC's
+// inliner, left to itself, outlined cross() once the traversal had a second caller, and returning six
+// registers through memory made the whole render 25-40 % slower.
+#define WT_INLINE inline __attribute__((always_inline))
+
 // Lanes per value: two AVX-512 registers. A packet's traversal is one long chain of dependent loads and
 // compares, latency-bound at 8 lanes; the second register fills that latency with useful work (measured:
 // 16 lanes traced about 1.3x faster than 8 on coherent scenes).
@@ -55,7 +60,7 @@ struct VN {
 #undef WT_CMP
 };
 #define WT_UN(name, expr) \
-    template <int W> inline VN<W> name(const VN<W>& a) { \
+    template <int W> WT_INLINE VN<W> name(const VN<W>& a) { \
         VN<W> r; \
         for (int i = 0; i < VN<W>::N; ++i) { const __m512d x = a.v[i]; r.v[i] = expr; } \
         return r; \
@@ -65,7 +70,7 @@ WT_UN(floor, _mm512_roundscale_pd(x, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC))
 // 1 / sqrt(x) within about 2 ulp, for x > 0: the 14-bit estimate and two Newton steps (14, 28, 56 bits),
 // in place of a square root and a division, which took about half the time spent making camera and
 // shadow rays (profiled on the knot).
-template <int W> inline VN<W> rsqrt(const VN<W>& a) {
+template <int W> WT_INLINE VN<W> rsqrt(const VN<W>& a) {
     VN<W> r;
     for (int i = 0; i < VN<W>::N; ++i) {
         const __m512d x = a.v[i], y0 = _mm512_rsqrt14_pd(x), h = _mm512_mul_pd(x, _mm512_set1_pd(0.5));
@@ -77,28 +82,28 @@ template <int W> inline VN<W> rsqrt(const VN<W>& a) {
 WT_UN(abs, _mm512_abs_pd(x))
 #undef WT_UN
 // min / max give the second operand on NaN, like the ternaries they replace (a < b ? a : b).
-template <int W> inline VN<W> min(const VN<W>& a, const VN<W>& b) {
+template <int W> WT_INLINE VN<W> min(const VN<W>& a, const VN<W>& b) {
     VN<W> r;
     for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm512_min_pd(a.v[i], b.v[i]);
     return r;
 }
-template <int W> inline VN<W> max(const VN<W>& a, const VN<W>& b) {
+template <int W> WT_INLINE VN<W> max(const VN<W>& a, const VN<W>& b) {
     VN<W> r;
     for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm512_max_pd(a.v[i], b.v[i]);
     return r;
 }
-template <int W> inline VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
+template <int W> WT_INLINE VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
     VN<W> r;
     for (int i = 0; i < VN<W>::N; ++i)
         r.v[i] = _mm512_mask_blend_pd(static_cast<__mmask8>(m >> (8 * i)), b.v[i], a.v[i]);
     return r;
 }
-template <int W> inline double reduce_add(const VN<W>& a) {
+template <int W> WT_INLINE double reduce_add(const VN<W>& a) {
     __m512d s = a.v[0];
     for (int i = 1; i < VN<W>::N; ++i) s = _mm512_add_pd(s, a.v[i]);
     return _mm512_reduce_add_pd(s);
 }
-template <int W> inline Mask isfinite(const VN<W>& a) {  // |a| < inf, false for NaN
+template <int W> WT_INLINE Mask isfinite(const VN<W>& a) {  // |a| < inf, false for NaN
     Mask m = 0;
     for (int i = 0; i < VN<W>::N; ++i)
         m |= static_cast<Mask>(_mm512_cmp_pd_mask(_mm512_abs_pd(a.v[i]), _mm512_set1_pd(INFINITY), _CMP_LT_OQ)) << (8 * i);
@@ -130,23 +135,23 @@ struct VN {
     WT_CMP(<) WT_CMP(<=) WT_CMP(>) WT_CMP(>=) WT_CMP(!=)
 #undef WT_CMP
 };
-template <int W> inline VN<W> sqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::sqrt(a.v[k]); return r; }
-template <int W> inline VN<W> abs(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
-template <int W> inline VN<W> floor(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::floor(a.v[k]); return r; }
-template <int W> inline VN<W> rsqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = 1.0 / std::sqrt(a.v[k]); return r; }
-template <int W> inline VN<W> min(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] < b.v[k] ? a.v[k] : b.v[k]; return r; }
-template <int W> inline VN<W> max(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] > b.v[k] ? a.v[k] : b.v[k]; return r; }
-template <int W> inline VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
+template <int W> WT_INLINE VN<W> sqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::sqrt(a.v[k]); return r; }
+template <int W> WT_INLINE VN<W> abs(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
+template <int W> WT_INLINE VN<W> floor(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = std::floor(a.v[k]); return r; }
+template <int W> WT_INLINE VN<W> rsqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = 1.0 / std::sqrt(a.v[k]); return r; }
+template <int W> WT_INLINE VN<W> min(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] < b.v[k] ? a.v[k] : b.v[k]; return r; }
+template <int W> WT_INLINE VN<W> max(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] > b.v[k] ? a.v[k] : b.v[k]; return r; }
+template <int W> WT_INLINE VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
     VN<W> r;
     for (int k = 0; k < W; ++k) r.v[k] = (m >> k) & 1u ? a.v[k] : b.v[k];
     return r;
 }
-template <int W> inline double reduce_add(const VN<W>& a) {
+template <int W> WT_INLINE double reduce_add(const VN<W>& a) {
     double s = 0;
     for (int k = 0; k < W; ++k) s += a.v[k];
     return s;
 }
-template <int W> inline Mask isfinite(const VN<W>& a) {
+template <int W> WT_INLINE Mask isfinite(const VN<W>& a) {
     Mask m = 0;
     for (int k = 0; k < W; ++k) m |= Mask(std::isfinite(a.v[k])) << k;
     return m;
@@ -183,19 +188,19 @@ template <> struct VF<16> {
 };
 // Double to float lanes, rounded to nearest or upwards (the smallest float >= x), and back (exact).
 template <int R>
-inline __m256 cvt8(__m512d x) { return _mm512_cvt_roundpd_ps(x, R | _MM_FROUND_NO_EXC); }
-template <int R, int W> inline VF<W> to_float(const VN<W>& x);
-template <> inline VF<16> to_float<_MM_FROUND_TO_NEAREST_INT, 16>(const VN<16>& x) {
+WT_INLINE __m256 cvt8(__m512d x) { return _mm512_cvt_roundpd_ps(x, R | _MM_FROUND_NO_EXC); }
+template <int R, int W> WT_INLINE VF<W> to_float(const VN<W>& x);
+template <> WT_INLINE VF<16> to_float<_MM_FROUND_TO_NEAREST_INT, 16>(const VN<16>& x) {
     return _mm512_insertf32x8(_mm512_castps256_ps512(cvt8<_MM_FROUND_TO_NEAREST_INT>(x.v[0])),
                               cvt8<_MM_FROUND_TO_NEAREST_INT>(x.v[1]), 1);
 }
-template <> inline VF<16> to_float<_MM_FROUND_TO_POS_INF, 16>(const VN<16>& x) {
+template <> WT_INLINE VF<16> to_float<_MM_FROUND_TO_POS_INF, 16>(const VN<16>& x) {
     return _mm512_insertf32x8(_mm512_castps256_ps512(cvt8<_MM_FROUND_TO_POS_INF>(x.v[0])),
                               cvt8<_MM_FROUND_TO_POS_INF>(x.v[1]), 1);
 }
-template <int W> inline VF<W> float_nearest(const VN<W>& x) { return to_float<_MM_FROUND_TO_NEAREST_INT, W>(x); }
-template <int W> inline VF<W> float_up(const VN<W>& x) { return to_float<_MM_FROUND_TO_POS_INF, W>(x); }
-inline VN<16> to_double(const VF<16>& x) {
+template <int W> WT_INLINE VF<W> float_nearest(const VN<W>& x) { return to_float<_MM_FROUND_TO_NEAREST_INT, W>(x); }
+template <int W> WT_INLINE VF<W> float_up(const VN<W>& x) { return to_float<_MM_FROUND_TO_POS_INF, W>(x); }
+WT_INLINE VN<16> to_double(const VF<16>& x) {
     VN<16> r;
     r.v[0] = _mm512_cvtps_pd(_mm512_castps512_ps256(x.v));
     r.v[1] = _mm512_cvtps_pd(_mm512_extractf32x8_ps(x.v, 1));
@@ -225,12 +230,12 @@ template <int W> struct VF {
     friend VF abs(VF a) { VF r; for (int k = 0; k < W; ++k) r.v[k] = std::fabs(a.v[k]); return r; }
     friend VF select(Mask m, VF a, VF b) { VF r; for (int k = 0; k < W; ++k) r.v[k] = (m >> k) & 1u ? a.v[k] : b.v[k]; return r; }
 };
-template <int W> inline VF<W> float_nearest(const VN<W>& x) {
+template <int W> WT_INLINE VF<W> float_nearest(const VN<W>& x) {
     VF<W> r;
     for (int k = 0; k < W; ++k) r.v[k] = static_cast<float>(x.v[k]);
     return r;
 }
-template <int W> inline VF<W> float_up(const VN<W>& x) {
+template <int W> WT_INLINE VF<W> float_up(const VN<W>& x) {
     VF<W> r;
     for (int k = 0; k < W; ++k) {
         const float f = static_cast<float>(x.v[k]);
@@ -238,7 +243,7 @@ template <int W> inline VF<W> float_up(const VN<W>& x) {
     }
     return r;
 }
-template <int W> inline VN<W> to_double(const VF<W>& x) {
+template <int W> WT_INLINE VN<W> to_double(const VF<W>& x) {
     VN<W> r;
     for (int k = 0; k < W; ++k) r.v[k] = x.v[k];
     return r;
@@ -246,7 +251,7 @@ template <int W> inline VN<W> to_double(const VF<W>& x) {
 #endif
 
 // Integer lanes (primitive ids): prim[k] = value for the lanes k in m, and the lanes k with v[k] == x.
-inline void store_where(Mask m, int32_t value, int32_t* v) {
+WT_INLINE void store_where(Mask m, int32_t value, int32_t* v) {
 #if WT_AVX512
     static_assert(kWidth == 16, "one masked store of 16 lanes");
     _mm512_mask_storeu_epi32(v, static_cast<__mmask16>(m), _mm512_set1_epi32(value));
@@ -254,7 +259,7 @@ inline void store_where(Mask m, int32_t value, int32_t* v) {
     for (; m; m &= m - 1) v[__builtin_ctz(m)] = value;
 #endif
 }
-inline Mask lanes_equal(const int32_t* v, int32_t x) {
+WT_INLINE Mask lanes_equal(const int32_t* v, int32_t x) {
 #if WT_AVX512
     static_assert(kWidth == 16, "one compare of 16 lanes");
     return _mm512_cmpeq_epi32_mask(_mm512_loadu_si512(v), _mm512_set1_epi32(x));
@@ -280,11 +285,11 @@ struct V3N {
     friend V3 operator*(const V3& a, const V3& b) { return {a.x * b.x, a.y * b.y, a.z * b.z}; }
     friend V3 operator*(const V3& a, V s) { return {a.x * s, a.y * s, a.z * s}; }
 };
-template <int W> inline VN<W> dot(const V3N<W>& a, const V3N<W>& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-template <int W> inline V3N<W> cross(const V3N<W>& a, const V3N<W>& b) {
+template <int W> WT_INLINE VN<W> dot(const V3N<W>& a, const V3N<W>& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+template <int W> WT_INLINE V3N<W> cross(const V3N<W>& a, const V3N<W>& b) {
     return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
-template <int W> inline V3N<W> select(Mask m, const V3N<W>& a, const V3N<W>& b) {
+template <int W> WT_INLINE V3N<W> select(Mask m, const V3N<W>& a, const V3N<W>& b) {
     return {select(m, a.x, b.x), select(m, a.y, b.y), select(m, a.z, b.z)};
 }
 using V3 = V3N<kWidth>;
