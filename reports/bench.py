@@ -399,7 +399,9 @@ def part_embree(args) -> dict:
 
         builds_t, builds_e = [], []
         core = None
-        for _ in range(args.repeats):  # builds, alternating (Embree on two threads; the tracer builds serially)
+        # Builds, alternating, each on both cores (Embree given two threads, the tracer's builder every
+        # hardware thread).
+        for _ in range(args.repeats):
             core = tracer.prepare(s)
             builds_t.append(core.build_seconds)
             builds_e.append(embree(2)["build_seconds"])
