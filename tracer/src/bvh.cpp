@@ -181,9 +181,10 @@ uint32_t Builder::children(uint32_t begin, uint32_t mid, uint32_t end, const Box
     if (par > 0 && end - begin >= kParallelMin) {
         BuildOut right;
         right.nodes.reserve(2 * (end - mid));
-        std::thread worker([&] { build(mid, end, box[1], cbox[1], right, depth + 1, par - 1); });
-        build(begin, mid, box[0], cbox[0], out, depth + 1, par - 1);
-        worker.join();
+        on_threads(2, [&](int t) {  // the left subtree on this thread, the right one on another
+            if (t == 0) build(begin, mid, box[0], cbox[0], out, depth + 1, par - 1);
+            else build(mid, end, box[1], cbox[1], right, depth + 1, par - 1);
+        });
         const uint32_t second = static_cast<uint32_t>(out.nodes.size());
         for (BvhNode nd : right.nodes) {
             nd.first += nd.count ? 0 : second;  // leaves index the records, which are shared
