@@ -7,8 +7,8 @@
 namespace wt {
 namespace {
 
-// The tests run once per node or primitive visited: always inline them into the traversal loop.
-#define WT_HOT inline __attribute__((always_inline))
+// The tests run once per node or primitive visited: always inlined into the traversal loop (WT_INLINE,
+// simd.h; its lambda form here).
 #define WT_HOT_LAMBDA __attribute__((always_inline))
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -36,7 +36,7 @@ constexpr float kRelSlack = 1.0f / (1 << 20);
 // slab is then either crossed everywhere or nowhere.
 constexpr int kFloatRays = 13;
 template <int W>
-WT_HOT void float_rays(const Packet& p, VF<W>* r) {
+WT_INLINE void float_rays(const Packet& p, VF<W>* r) {
     using V = VN<W>;
     using F = VF<W>;
     F ab(0.0f), inv[3], oi[3];
@@ -62,7 +62,7 @@ WT_HOT void float_rays(const Packet& p, VF<W>* r) {
 
 // Slab test of one box against every lane; returns the lanes that may hit it before tmax.
 template <int W>
-WT_HOT Mask box_mask(const BvhNode& nd, const VF<W>* r, VF<W> tmax) {
+WT_INLINE Mask box_mask(const BvhNode& nd, const VF<W>* r, VF<W> tmax) {
     using F = VF<W>;
     F lo = r[12], hi = tmax;
     for (int a = 0; a < 3; ++a) {
@@ -79,7 +79,7 @@ WT_HOT Mask box_mask(const BvhNode& nd, const VF<W>* r, VF<W> tmax) {
 // max per axis, and the intervals meet by a shallower tree. Unordered compare: a NaN (only from an
 // overflowing |o . inv|) enters the box, so the double-precision primitive test decides.
 template <int W>
-WT_HOT Mask box_mask_ordered(const BvhNode& nd, const VF<W>* r, VF<W> tmax, const int* near, const int* far) {
+WT_INLINE Mask box_mask_ordered(const BvhNode& nd, const VF<W>* r, VF<W> tmax, const int* near, const int* far) {
     using F = VF<W>;
     const float* b = nd.lo;  // lo[0..2], then hi[0..2]
     static_assert(offsetof(BvhNode, hi) == offsetof(BvhNode, lo) + 3 * sizeof(float), "lo and hi adjacent");
@@ -93,7 +93,7 @@ WT_HOT Mask box_mask_ordered(const BvhNode& nd, const VF<W>* r, VF<W> tmax, cons
 
 // Each test returns t per lane, +inf for a miss; the rules are in geometry.h.
 template <int W>
-WT_HOT VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
+WT_INLINE VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
     using V = VN<W>;
     using V3 = V3N<W>;
     const V3 f = o - V3::splat(s.c.x, s.c.y, s.c.z);
@@ -120,7 +120,7 @@ WT_HOT VN<W> sphere_t(const Sphere& s, const V3N<W>& o, const V3N<W>& d) {
 // A lane that fails this would fail the test on the quotient too, so when no lane passes, the division is
 // skipped and the result is the same. NaN fails both.
 template <int W>
-WT_HOT Mask may_land(const VN<W>& num, const VN<W>& den, const VN<W>& tmax) {
+WT_INLINE Mask may_land(const VN<W>& num, const VN<W>& den, const VN<W>& tmax) {
     using V = VN<W>;
     const V an = abs(num), ad = abs(den);
     const Mask same_sign = ((num > V(0.0)) & (den > V(0.0))) | ((num < V(0.0)) & (den < V(0.0)));
@@ -128,7 +128,7 @@ WT_HOT Mask may_land(const VN<W>& num, const VN<W>& den, const VN<W>& tmax) {
 }
 
 template <int W>
-WT_HOT VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, const VN<W>& tmax, VN<W>& ua, VN<W>& ub) {
+WT_INLINE VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, const VN<W>& tmax, VN<W>& ua, VN<W>& ub) {
     using V = VN<W>;
     using V3 = V3N<W>;
     const V3 n = V3::splat(r.n.x, r.n.y, r.n.z), c = V3::splat(r.c.x, r.c.y, r.c.z);
@@ -147,7 +147,7 @@ WT_HOT VN<W> rect_t(const Rect& r, const V3N<W>& o, const V3N<W>& d, const VN<W>
 // The lanes of live with (ad > 0) & (lo <= u <= hi) & (v >= lo) & (u + v <= hi). With AVX-512 each half
 // is one chain of compares, each under the previous one's mask, so the bits stay in mask registers.
 template <int W>
-WT_HOT Mask barycentric_inside(Mask live, const VN<W>& ad, const VN<W>& u, const VN<W>& v, const VN<W>& lo,
+WT_INLINE Mask barycentric_inside(Mask live, const VN<W>& ad, const VN<W>& u, const VN<W>& v, const VN<W>& lo,
                                const VN<W>& hi) {
 #if WT_AVX512
     if constexpr (W == 16) {
@@ -168,7 +168,7 @@ WT_HOT Mask barycentric_inside(Mask live, const VN<W>& ad, const VN<W>& u, const
 
 // The lanes of m with 0 < t < tmax (false for NaN; t = +inf fails against any tmax).
 template <int W>
-WT_HOT Mask in_range(Mask m, const VN<W>& t, const VN<W>& tmax) {
+WT_INLINE Mask in_range(Mask m, const VN<W>& t, const VN<W>& tmax) {
 #if WT_AVX512
     if constexpr (W == 16) {
         __mmask8 k[2];
@@ -187,7 +187,7 @@ WT_HOT Mask in_range(Mask m, const VN<W>& t, const VN<W>& tmax) {
 // |det| (signs folded in), and only lanes that pass pay for t = (t det) / det. Returns the lanes of live
 // that hit closer than tmax, and their t.
 template <int W>
-WT_HOT Mask triangle_hit(const Triangle& tri, const V3N<W>& o, const V3N<W>& d, const VN<W>& tmax, Mask live, VN<W>& t) {
+WT_INLINE Mask triangle_hit(const Triangle& tri, const V3N<W>& o, const V3N<W>& d, const VN<W>& tmax, Mask live, VN<W>& t) {
     using V = VN<W>;
     using V3 = V3N<W>;
     const V3 e1 = V3::splat(tri.e1.x, tri.e1.y, tri.e1.z), e2 = V3::splat(tri.e2.x, tri.e2.y, tri.e2.z);
