@@ -242,6 +242,56 @@ def test_packet_layouts_agree_sample_for_sample(spp):
     assert a.stats["camera_rays"] == b.stats["camera_rays"] and a.stats["shadow_rays"] == b.stats["shadow_rays"]
 
 
+def _same_outputs(a, b) -> bool:
+    arrays = lambda r: [r.image, r.variance, *r.aovs.values(), *r.components.values(), *r.component_variance.values()]
+    counts = lambda r: {k: v for k, v in r.stats.items() if k.endswith(("_rays", "_samples", "_pixels"))}
+    return all(x.tobytes() == y.tobytes() for x, y in zip(arrays(a), arrays(b), strict=True)) and counts(a) == counts(b)
+
+
+def _with_camera(s, **cam):
+    return dataclasses.replace(s, camera=dataclasses.replace(s.camera, **cam))
+
+
+KNOT = ROOT / "scenes/canonical/mesh_knot.toml"
+# Cameras that stress the frustum lists: the centre column and row of tiles straddle a sign change of the
+# directions, a camera inside the knot's box, a far narrow one, a wide one, one looking straight down.
+KNOT_CAMERAS = {
+    "default": {}, "odd_size": dict(width=37, height=29), "axis_aligned": dict(eye=(0.0, 0.9, 4.2), look_at=(0.0, 0.9, 0.0)),
+    "inside_the_box": dict(eye=(0.0, 0.9, 0.0), look_at=(1.0, 0.8, 0.3)),
+    "far_and_narrow": dict(eye=(0.3, 1.0, 400.0), look_at=(0.0, 0.9, 0.0), fov_y=0.6),
+    "wide": dict(eye=(0.0, 1.2, 1.6), fov_y=160.0), "straight_down": dict(eye=(0.0, 5.0, 0.0), look_at=(0.0, 0.0, 0.0), up=(0.0, 0.0, -1.0)),
+}
+
+
+@pytest.mark.parametrize("camera", KNOT_CAMERAS, ids=list(KNOT_CAMERAS))
+def test_frustum_lists_give_the_tree_walks_image_bit_for_bit(camera):
+    """Camera packets of whole pixels walk their cell's list of frustum leaves instead of the tree
+    (pixels.h): every output must be the tree walk's, bit for bit, here and on every scene below."""
+    s = _with_camera(scenes.load(KNOT), **{"width": 64, "height": 48, **KNOT_CAMERAS[camera]})
+    for spp, pattern in ((16, "jittered"), (32, "jittered"), (16, "centers")):
+        listed = tracer.render(s, spp=spp, pattern=pattern, seed=5)
+        walked = tracer.render(s, spp=spp, pattern=pattern, seed=5, _frustum_lists=False)
+        assert _same_outputs(listed, walked), (camera, spp, pattern)
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "scenes/canonical").glob("*.toml")) + sorted(
+    (ROOT / "scenes/stress").glob("*.toml")), ids=lambda p: f"{p.parent.name}/{p.stem}")
+def test_frustum_lists_agree_on_every_scene(path):
+    s = scenes.load(path)
+    s = _with_camera(s, width=48, height=int(48 * s.camera.height / s.camera.width) or 1)
+    listed = tracer.render(s, spp=16, pattern="jittered", seed=1)
+    assert _same_outputs(listed, tracer.render(s, spp=16, pattern="jittered", seed=1, _frustum_lists=False))
+
+
+def test_a_frustum_list_missing_a_leaf_is_seen():
+    """The comparison above can fail: lists that each lose their last leaf change the knot's image."""
+    s = _with_camera(scenes.load(KNOT), width=64, height=48)
+    broken = tracer.render(s, spp=16, seed=5, faults=tracer.FAULTS["frustum_drop_leaf"])
+    walked = tracer.render(s, spp=16, seed=5, faults=tracer.FAULTS["frustum_drop_leaf"], _frustum_lists=False)
+    assert not _same_outputs(broken, walked)
+    assert _same_outputs(walked, tracer.render(s, spp=16, seed=5))  # the tree walk has no lists to break
+
+
 def test_seeds_change_jittered_images_only():
     s = scenes.load(ROOT / "scenes/canonical/glass_sphere.toml")
     a, b = (tracer.render(s, spp=4, pattern="jittered", seed=k).image for k in (1, 2))

@@ -17,7 +17,8 @@ MATERIAL_KINDS = {"diffuse": 0, "checker": 1, "mirror": 2, "glass": 3}
 FAULTS = {"no_shadows": _core.FAULT_NO_SHADOWS, "constant_fresnel": _core.FAULT_CONSTANT_FRESNEL,
           "correlated_jitter": _core.FAULT_CORRELATED_JITTER, "half_stratum": _core.FAULT_HALF_STRATUM,
           "shared_sequence": _core.FAULT_SHARED_SEQUENCE, "snell_inverted": _core.FAULT_SNELL_INVERTED,
-          "reflection_tilt": _core.FAULT_REFLECTION_TILT, "shadow_no_offset": _core.FAULT_SHADOW_NO_OFFSET}
+          "reflection_tilt": _core.FAULT_REFLECTION_TILT, "shadow_no_offset": _core.FAULT_SHADOW_NO_OFFSET,
+          "frustum_drop_leaf": _core.FAULT_FRUSTUM_DROP_LEAF}
 # The image's components (SPEC.md, "Image components"): each sample's radiance split by the first specular
 # event of its path. They add up to the image.
 COMPONENTS = ("direct", "reflection", "refraction")
@@ -101,7 +102,7 @@ def prepare(scene: Scene) -> "_core.Scene":
 
 def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, threads: int | None = None,
            seed: int = 0, progress=None, core: "_core.Scene | None" = None, faults: int = 0,
-           _points: np.ndarray | None = None) -> Render:
+           _points: np.ndarray | None = None, _frustum_lists: bool = True) -> Render:
     """Renders ``scene``; ``spp`` and ``pattern`` default to the scene's render settings.
 
     ``progress`` is called as progress(pixels_done, pixels_total) from the calling thread while the core
@@ -142,7 +143,7 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
             result["stats"] = core.render(st.max_depth, st.spp, st.pattern == "jittered", bg_amb, seed, threads,
                                           image, variance, aovs["shape_id"], aovs["material"],
                                           aovs["reflection"], aovs["refraction"], aovs["occluded"], comps,
-                                          comp_var, control, faults, _points)
+                                          comp_var, control, faults, _points, _frustum_lists)
         except BaseException as exc:  # surfaced in the calling thread
             result["error"] = exc
         finally:

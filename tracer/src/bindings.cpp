@@ -93,7 +93,7 @@ struct CoreScene {
     nb::dict render(int max_depth, int spp, bool jittered, In2<double, 3> bg_amb, uint64_t seed, int threads,
                     OutRgb image, OutRgb variance, OutI shape_id, OutI material, OutF reflection,
                     OutF refraction, OutF occluded, OutComp components, OutComp component_variance,
-                    wt::Control& control, uint32_t faults, std::optional<OutPts> points) {
+                    wt::Control& control, uint32_t faults, std::optional<OutPts> points, bool frustum_lists) {
         const int w = data.camera.width, h = data.camera.height;
         auto fits = [&](size_t a, size_t b) { return a == static_cast<size_t>(h) && b == static_cast<size_t>(w); };
         require(fits(image.shape(0), image.shape(1)) && fits(variance.shape(0), variance.shape(1)) &&
@@ -104,6 +104,7 @@ struct CoreScene {
                     fits(component_variance.shape(1), component_variance.shape(2)),
                 "output arrays must be height x width");
         settings(max_depth, spp, jittered, bg_amb, seed, threads, faults);
+        data.settings.frustum_lists = frustum_lists;
         if (points)
             require(fits(points->shape(0), points->shape(1)) && points->shape(2) == static_cast<size_t>(spp),
                     "points must be height x width x spp x 2");
@@ -197,6 +198,7 @@ NB_MODULE(_core, m) {
     m.attr("FAULT_SNELL_INVERTED") = static_cast<uint32_t>(wt::kSnellInverted);
     m.attr("FAULT_REFLECTION_TILT") = static_cast<uint32_t>(wt::kReflectionTilt);
     m.attr("FAULT_SHADOW_NO_OFFSET") = static_cast<uint32_t>(wt::kShadowNoOffset);
+    m.attr("FAULT_FRUSTUM_DROP_LEAF") = static_cast<uint32_t>(wt::kFrustumDropLeaf);
     nb::class_<CoreScene>(m, "Scene", "A flattened scene with its BVH built.")
         .def(nb::init<In2<double, 14>, In2<double, 10>, In2<double, 7>, In2<double, 4>, InI, In2<double, 14>,
                       InI, In2<double, 9>, InI, InI, int, int>(),
@@ -222,7 +224,7 @@ NB_MODULE(_core, m) {
         .def("render", &CoreScene::render, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
              "threads"_a, "image"_a, "variance"_a, "shape_id"_a, "material"_a, "reflection"_a,
              "refraction"_a, "occluded"_a, "components"_a, "component_variance"_a, "control"_a, "faults"_a = 0,
-             "points"_a = nb::none())
+             "points"_a = nb::none(), "frustum_lists"_a = true)
         .def("explain", &CoreScene::explain, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
              "faults"_a, "x"_a, "y"_a, "sample"_a);
 }

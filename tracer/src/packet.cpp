@@ -1,5 +1,6 @@
 #include "packet.h"
 
+#include <cmath>
 #include <cstddef>
 
 #include "simd.h"
@@ -206,6 +207,51 @@ WT_INLINE Mask triangle_hit(const Triangle& tri, const V3N<W>& o, const V3N<W>& 
     return in_range<W>(inside, t, tmax);
 }
 
+// A leaf's primitives against the packet's live lanes: hits shrink tmax (closest hit) or mark the lane
+// (any hit). Shared by the tree walk and the listed walk, so that both run the very same tests.
+template <bool AnyHit, int W>
+WT_INLINE void leaf_hits(const Bvh& bvh, const BvhNode& nd, Packet& p, Mask live, VN<W>& tmax, VF<W>& tmax_f,
+                         Mask& hit) {
+    using V = VN<W>;
+    using V3 = V3N<W>;
+    const V3 o = V3::load(p.ox, p.oy, p.oz), d = V3::load(p.dx, p.dy, p.dz);
+    // A hit at t for primitive i: tmax, and for closest hits the record.
+    auto record = [&](Mask closer, const V& t, uint32_t i) WT_HOT_LAMBDA {
+        hit |= closer;
+        if (AnyHit) {
+            tmax = select(closer, V(-1.0), tmax);  // live drops these lanes below
+        } else {
+            tmax = select(closer, t, tmax);
+            tmax_f = float_up(tmax);
+            store_where(closer, static_cast<int32_t>(i), p.prim);
+        }
+    };
+    if (nd.triangles_only) {  // meshes: the triangles sit at the prims' indices (bvh.cpp)
+        for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
+            V t;  // inactive and finished lanes have tmax = -1
+            const Mask closer = triangle_hit<W>(bvh.triangles[i], o, d, tmax, live, t);
+            if (closer) record(closer, t, i);
+        }
+    } else {
+        for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
+            const Prim& pr = bvh.prims[i];
+            V t, ua, ub;
+            Mask closer;
+            switch (pr.kind) {
+                case PrimKind::Sphere: t = sphere_t<W>(bvh.spheres[pr.index], o, d); closer = (t < tmax) & live; break;
+                case PrimKind::Rect: t = rect_t<W>(bvh.rects[pr.index], o, d, tmax, ua, ub); closer = (t < tmax) & live; break;
+                default: closer = triangle_hit<W>(bvh.triangles[pr.index], o, d, tmax, live, t); break;
+            }
+            if (!closer) continue;
+            if (!AnyHit && pr.kind == PrimKind::Rect) {
+                select(closer, ua, V::load(p.a)).store(p.a);
+                select(closer, ub, V::load(p.b)).store(p.b);
+            }
+            record(closer, t, i);
+        }
+    }
+}
+
 // Depth-first over the flattened tree, near child first, for all lanes of the packet.
 // Closest hit: the lanes' tmax shrink as hits are found. Any hit: a lane leaves the packet at its first
 // hit. Returns the lanes that hit something (as packet lanes).
@@ -214,11 +260,9 @@ WT_INLINE Mask triangle_hit(const Triangle& tri, const V3N<W>& o, const V3N<W>& 
 template <bool AnyHit, int W, bool Ordered = true>
 Mask traverse(const Bvh& bvh, Packet& p) {
     using V = VN<W>;
-    using V3 = V3N<W>;
     constexpr Mask all = W >= 32 ? ~0u : (1u << W) - 1;
     Mask live = p.active & all, hit = 0;
     if (!live || bvh.prims.empty()) return 0;
-    const double *ox = p.ox, *oy = p.oy, *oz = p.oz, *dx = p.dx, *dy = p.dy, *dz = p.dz;
     // Only what the box tests need stays in registers; the primitive tests reload origins and directions.
     VF<W> r[kFloatRays];
     float_rays<W>(p, r);
@@ -240,7 +284,7 @@ Mask traverse(const Bvh& bvh, Packet& p) {
     }
     if (!ordered) {  // mixed signs: near child by one lane's signs
         const int lane0 = __builtin_ctz(live);
-        negative = unsigned(dx[lane0] < 0) | unsigned(dy[lane0] < 0) << 1 | unsigned(dz[lane0] < 0) << 2;
+        negative = unsigned(p.dx[lane0] < 0) | unsigned(p.dy[lane0] < 0) << 1 | unsigned(p.dz[lane0] < 0) << 2;
     }
     uint32_t stack[kMaxBvhDepth];
     int sp = 0;
@@ -258,42 +302,7 @@ Mask traverse(const Bvh& bvh, Packet& p) {
                 node = near;
                 continue;
             }
-            const V3 o = V3::load(ox, oy, oz), d = V3::load(dx, dy, dz);
-            // A hit at t for primitive i: tmax, and for closest hits the record.
-            auto record = [&](Mask closer, const V& t, uint32_t i) WT_HOT_LAMBDA {
-                hit |= closer;
-                if (AnyHit) {
-                    tmax = select(closer, V(-1.0), tmax);  // live drops these lanes below
-                } else {
-                    tmax = select(closer, t, tmax);
-                    tmax_f = float_up(tmax);
-                    store_where(closer, static_cast<int32_t>(i), p.prim);
-                }
-            };
-            if (nd.triangles_only) {  // meshes: the triangles sit at the prims' indices (bvh.cpp)
-                for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
-                    V t;  // inactive and finished lanes have tmax = -1
-                    const Mask closer = triangle_hit<W>(bvh.triangles[i], o, d, tmax, live, t);
-                    if (closer) record(closer, t, i);
-                }
-            } else {
-                for (uint32_t i = nd.first; i < nd.first + nd.count; ++i) {
-                    const Prim& pr = bvh.prims[i];
-                    V t, ua, ub;
-                    Mask closer;
-                    switch (pr.kind) {
-                        case PrimKind::Sphere: t = sphere_t<W>(bvh.spheres[pr.index], o, d); closer = (t < tmax) & live; break;
-                        case PrimKind::Rect: t = rect_t<W>(bvh.rects[pr.index], o, d, tmax, ua, ub); closer = (t < tmax) & live; break;
-                        default: closer = triangle_hit<W>(bvh.triangles[pr.index], o, d, tmax, live, t); break;
-                    }
-                    if (!closer) continue;
-                    if (!AnyHit && pr.kind == PrimKind::Rect) {
-                        select(closer, ua, V::load(p.a)).store(p.a);
-                        select(closer, ub, V::load(p.b)).store(p.b);
-                    }
-                    record(closer, t, i);
-                }
-            }
+            leaf_hits<AnyHit, W>(bvh, nd, p, live, tmax, tmax_f, hit);
             if (AnyHit) {
                 live &= ~hit;
                 if (!live) break;
@@ -306,10 +315,151 @@ Mask traverse(const Bvh& bvh, Packet& p) {
     return hit;
 }
 
+// The closest-hit walk through a frustum's list of leaves (frustum_leaves), for a packet whose lanes share
+// their direction signs with the list's octant; false (nothing done) for any other packet. Each leaf meets
+// the very box test and primitive tests that the tree walk would give it, in the same order. The tree walk
+// would reach a leaf only if every box above it passed, but those boxes contain the leaf's box and were
+// tested with a tmax at least as large, and the float test is monotone in both: so it passes the same
+// leaves. The boxes left out of the list hold nothing any of these rays can hit.
+template <int W>
+bool traverse_listed(const Bvh& bvh, Packet& p, const LeafList& list) {
+    using V = VN<W>;
+    constexpr Mask all = W >= 32 ? ~0u : (1u << W) - 1;
+    Mask live = p.active & all, hit = 0;
+    if (!live || bvh.prims.empty()) return true;
+    VF<W> r[kFloatRays];
+    float_rays<W>(p, r);
+    // Monotone while every term of the float copy is finite, so that no slab term is NaN: a slack
+    // (r[12] = -slack, float_rays) of at most 1e30 bounds every |o . inv| by about 1e36. Else the tree walk.
+    if ((r[12] < VF<W>(-1e30f)) & live) return false;
+    unsigned negative = 0;
+    int near[3], far[3];
+    for (int a = 0; a < 3; ++a) {
+        const Mask neg = (r[a] < VF<W>(0.0f)) & live;
+        if (neg != 0 && neg != live) return false;
+        negative |= unsigned(neg != 0) << a;
+        near[a] = neg ? 3 + a : a;
+        far[a] = neg ? a : 3 + a;
+    }
+    if (negative != list.negative) return false;
+    V tmax = V::load(p.tmax);
+    VF<W> tmax_f = float_up(tmax);
+    for (const uint32_t leaf : list.leaves) {
+        const BvhNode& nd = bvh.nodes[leaf];
+        if (box_mask_ordered<W>(nd, r, tmax_f, near, far) & live) leaf_hits<false, W>(bvh, nd, p, live, tmax, tmax_f, hit);
+    }
+    tmax.store(p.tmax);
+    return true;
+}
+
 }  // namespace
 
 void intersect_packet(const Bvh& bvh, Packet& p) { traverse<false, kLanes>(bvh, p); }
 
 Mask occluded_packet(const Bvh& bvh, Packet& p) { return traverse<true, kLanes>(bvh, p); }
+
+void intersect_packet_listed(const Bvh& bvh, Packet& p, const LeafList& list) {
+    if (list.tree || !traverse_listed<kLanes>(bvh, p, list)) traverse<false, kLanes>(bvh, p);
+}
+
+namespace {
+
+// The four side planes through the eye of a quadrilateral of directions, normals inwards, and the test of
+// a box against them: a box is out when its corner furthest along a normal lies behind that plane by more
+// than a margin. The margin is 1e-7 of the scene's extent, its distance from the eye and its coordinates'
+// magnitudes along the normal: far more than the rounding of the rays, of the box and of the primitive
+// tests, and than the triangle test's slack (geometry.h, about 1e-12), so that no ray through the
+// quadrilateral can hit anything in a box that is out. Boxes are floats, exact in double.
+struct Frustum {
+    alignas(32) double n[3][4], t[4];
+#if WT_AVX512
+    __m256d nx, ny, nz, th, px, py, pz;
+#endif
+    Frustum(const Bvh& bvh, const Vec3& eye, const Vec3 (&corners)[4]) {
+        const Vec3 mid = corners[0] + corners[1] + corners[2] + corners[3];
+        const BvhNode& root = bvh.nodes[0];
+        for (int k = 0; k < 4; ++k) {
+            Vec3 c = cross(corners[k], corners[(k + 1) % 4]);
+            if (dot(c, mid) < 0) c = -c;
+            double margin = 0;
+            for (int a = 0; a < 3; ++a)
+                margin += std::fabs(c[a]) * (std::fabs(root.lo[a] - eye[a]) + std::fabs(root.hi[a] - eye[a]) +
+                                             std::fabs(root.lo[a]) + std::fabs(root.hi[a]) + std::fabs(eye[a]));
+            n[0][k] = c.x; n[1][k] = c.y; n[2][k] = c.z;
+            t[k] = dot(c, eye) - 1e-7 * margin;
+        }
+#if WT_AVX512
+        nx = _mm256_load_pd(n[0]); ny = _mm256_load_pd(n[1]); nz = _mm256_load_pd(n[2]);
+        th = _mm256_load_pd(t);
+        const __m256d zero = _mm256_setzero_pd();
+        px = _mm256_cmp_pd(nx, zero, _CMP_GE_OQ); py = _mm256_cmp_pd(ny, zero, _CMP_GE_OQ);
+        pz = _mm256_cmp_pd(nz, zero, _CMP_GE_OQ);
+#endif
+    }
+    WT_INLINE bool inside(const BvhNode& nd) const {
+#if WT_AVX512
+        const __m256d x = _mm256_blendv_pd(_mm256_set1_pd(nd.lo[0]), _mm256_set1_pd(nd.hi[0]), px);
+        const __m256d y = _mm256_blendv_pd(_mm256_set1_pd(nd.lo[1]), _mm256_set1_pd(nd.hi[1]), py);
+        const __m256d z = _mm256_blendv_pd(_mm256_set1_pd(nd.lo[2]), _mm256_set1_pd(nd.hi[2]), pz);
+        const __m256d sdist = _mm256_fmadd_pd(nx, x, _mm256_fmadd_pd(ny, y, _mm256_mul_pd(nz, z)));
+        return _mm256_movemask_pd(_mm256_cmp_pd(sdist, th, _CMP_LT_OQ)) == 0;
+#else
+        for (int k = 0; k < 4; ++k) {
+            double sdist = 0;
+            for (int a = 0; a < 3; ++a) sdist += n[a][k] * (n[a][k] >= 0 ? nd.hi[a] : nd.lo[a]);
+            if (sdist < t[k]) return false;
+        }
+        return true;
+#endif
+    }
+};
+
+}  // namespace
+
+void frustum_leaves(const Bvh& bvh, const Vec3& eye, const Vec3 (&corners)[4], unsigned negative, int max_nodes,
+                    int max_leaves, LeafList& out) {
+    out.leaves.clear();
+    out.negative = negative;
+    out.tree = false;
+    if (bvh.prims.empty()) return;
+    const Frustum f(bvh, eye, corners);
+    uint32_t stack[kMaxBvhDepth];
+    int sp = 0;
+    uint32_t node = 0;
+    for (int visited = 1;; ++visited) {
+        if (visited > max_nodes || static_cast<int>(out.leaves.size()) > max_leaves) {
+            out.leaves.clear();
+            out.tree = true;
+            return;
+        }
+        const BvhNode& nd = bvh.nodes[node];
+        if (f.inside(nd)) {
+            if (nd.count == 0) {
+                const bool swap = (negative >> nd.axis) & 1u;
+                stack[sp++] = swap ? node + 1 : nd.first;
+                node = swap ? nd.first : node + 1;
+                continue;
+            }
+            out.leaves.push_back(node);
+        }
+        if (sp == 0) break;
+        node = stack[--sp];
+    }
+}
+
+void filter_leaves(const Bvh& bvh, const Vec3& eye, const Vec3 (&corners)[4], const LeafList& from, int max_leaves,
+                   LeafList& out) {
+    out.leaves.clear();
+    out.negative = from.negative;
+    out.tree = from.tree;
+    if (from.leaves.empty()) return;
+    const Frustum f(bvh, eye, corners);
+    for (const uint32_t leaf : from.leaves)
+        if (f.inside(bvh.nodes[leaf])) out.leaves.push_back(leaf);
+    if (static_cast<int>(out.leaves.size()) > max_leaves) {
+        out.leaves.clear();
+        out.tree = true;
+    }
+}
 
 }  // namespace wt

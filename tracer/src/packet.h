@@ -2,6 +2,8 @@
 // primitive tests are double precision, with the tolerances of geometry.h; BVH boxes are tested in single
 // precision, conservatively (packet.cpp).
 #pragma once
+#include <vector>
+
 #include "bvh.h"
 #include "simd.h"
 
@@ -43,5 +45,25 @@ struct alignas(64) Packet {
 void intersect_packet(const Bvh& bvh, Packet& p);
 // Any hit in (0, tmax) per active lane: returns the blocked lanes (bit k for lane k). Call finish() first.
 unsigned occluded_packet(const Bvh& bvh, Packet& p);
+
+// The leaves that the rays from eye through a quadrilateral of directions (a camera's raster rectangle) may
+// reach, in the order in which the closest-hit walk meets them for one octant of directions (bit a of
+// negative: a negative direction along axis a). A camera packet of that rectangle and octant tests these
+// leaves in turn instead of walking the tree, with the same tests in the same order (packet.cpp).
+struct LeafList {
+    std::vector<uint32_t> leaves;
+    unsigned negative = 0;
+    bool tree = false;  // given up on: walk the tree
+};
+// Past max_nodes nodes visited or max_leaves leaves the list is given up on (out.tree): it would cost more
+// than the walks it spares.
+void frustum_leaves(const Bvh& bvh, const Vec3& eye, const Vec3 (&corners)[4], unsigned negative, int max_nodes,
+                    int max_leaves, LeafList& out);
+// The leaves of `from` that a frustum inside from's own may reach, in the same order (given up on past
+// max_leaves, or when from was).
+void filter_leaves(const Bvh& bvh, const Vec3& eye, const Vec3 (&corners)[4], const LeafList& from, int max_leaves,
+                   LeafList& out);
+// intersect_packet through a list (the same results); the tree walk for a packet of another octant.
+void intersect_packet_listed(const Bvh& bvh, Packet& p, const LeafList& list);
 
 }  // namespace wt

@@ -38,6 +38,43 @@ struct TileRenderer : TileTracer<kRecord> {
     std::vector<int> order;      // the tile's pixels in the order their samples are traced
     std::vector<double> strata_x, strata_y;  // per sample index: its stratum's corner (or centre)
 
+    // Camera packets of whole pixels (spp a multiple of kLanes) walk a list of leaves, not the tree: those
+    // that the frustum of their kCell x kCell cell of pixels may reach (packet.h), which gives the same hits
+    // in fewer box tests (mesh_knot at 16 spp: 7.8 a packet against 21.7, and no stack). A cell's list is
+    // made when its first pixel is traced, from the tile's own list, which is made from the tree: about 2.6
+    // node tests a pixel at 16 spp, shared by a cell's packets. At fewer samples a pixel the lists cost
+    // more than they save (4 spp: 4-7 % slower on mesh_knot, hard_shadow and cornell_box), and the tree
+    // walk stays. Where a list would be long (a dense mesh: many leaves in one cell's view) it is given up
+    // on and the tree walked: past kTileNodes nodes visited or kTileLeaves leaves for a tile (per packet of
+    // each pixel), or kCellLeaves for a cell; at these bounds a 1M-triangle mesh renders as fast as with the
+    // tree alone, and mesh_knot keeps lists for 85 % of its camera packets.
+    static constexpr int kCell = 4;
+    static constexpr int kTileNodes = 512, kTileLeaves = 128, kCellLeaves = 24;
+    LeafList tile_list;
+    std::vector<LeafList> cells;
+    std::vector<char> cell_made;
+
+    // The frustum leaves of raster rectangle [rx0, rx1] x [ry0, ry1] (padded by 0.01 pixel: every sample
+    // point of its pixels, and the rounding of their rays), in the walk's order for the octant of its
+    // centre ray; from: the list of an enclosing rectangle, or null for the whole tree.
+    void frustum_list(double rx0, double ry0, double rx1, double ry1, const LeafList* from, LeafList& out) const {
+        const Camera& c = s.camera;
+        const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
+        auto dir = [&](double px, double py) {  // camera_rays' direction before normalisation (camera.h)
+            return c.forward + c.right * (px * ax - c.tan_x) + c.up * (c.tan_y - py * ay);
+        };
+        constexpr double pad = 0.01;
+        const Vec3 corners[4] = {dir(rx0 - pad, ry0 - pad), dir(rx1 + pad, ry0 - pad), dir(rx1 + pad, ry1 + pad),
+                                 dir(rx0 - pad, ry1 + pad)};
+        if (from) {
+            filter_leaves(s.bvh, c.eye, corners, *from, kCellLeaves, out);
+        } else {
+            const Vec3 m = dir(0.5 * (rx0 + rx1), 0.5 * (ry0 + ry1));
+            frustum_leaves(s.bvh, c.eye, corners, unsigned(m.x < 0) | unsigned(m.y < 0) << 1 | unsigned(m.z < 0) << 2,
+                           kTileNodes * (s.settings.spp / kLanes), kTileLeaves * (s.settings.spp / kLanes), out);
+        }
+    }
+
     void render_tile(int x0, int y0, int x1, int y1, const Outputs& out) {
         const Settings& st = s.settings;
         const Camera& c = s.camera;
@@ -77,8 +114,25 @@ struct TileRenderer : TileTracer<kRecord> {
         if (spp % kLanes == 0) {  // whole packets per pixel: sums stay in vectors until the pixel is done
             alignas(64) double px[kLanes], py[kLanes], u[kLanes], v[kLanes];
             alignas(64) uint64_t z[kLanes];
+            const bool lists = st.frustum_lists;
+            const int cw = (tw + kCell - 1) / kCell, ncells = cw * ((th + kCell - 1) / kCell);
+            if (lists) {
+                frustum_list(x0, y0, x1, y1, nullptr, tile_list);
+                cells.resize(ncells);
+                cell_made.assign(ncells, 0);
+            }
             for (int j = 0; j < npix; ++j) {
                 const double x = x0 + j % tw, y = y0 + j / tw;
+                if (lists) {
+                    const int cx = (j % tw) / kCell, cy = (j / tw) / kCell, ci = cy * cw + cx;
+                    if (!cell_made[ci]) {
+                        cell_made[ci] = 1;
+                        frustum_list(x0 + cx * kCell, y0 + cy * kCell, std::min(x1, x0 + (cx + 1) * kCell),
+                                     std::min(y1, y0 + (cy + 1) * kCell), &tile_list, cells[ci]);
+                        if ((st.faults & kFrustumDropLeaf) && !cells[ci].leaves.empty()) cells[ci].leaves.pop_back();
+                    }
+                    this->cam_list = &cells[ci];
+                }
                 V3 sum = V3::splat(0, 0, 0), sum2 = sum;
                 // The components' sums are kept only from the pixel's first packet with light other than
                 // direct (split): until then each sample's value is its direct component, so sum and sum2
@@ -163,6 +217,7 @@ struct TileRenderer : TileTracer<kRecord> {
                 ps.refr = refr;
                 ps.occ = reduce_add(occ);
             }
+            this->cam_list = nullptr;
             write_tile(x0, y0, tw, npix, out);
             return;
         }

@@ -39,6 +39,7 @@ enum Fault : uint32_t {
     kSnellInverted = 32,    // the refracted direction bends with n2 / n1 (Fresnel and weights stay right)
     kReflectionTilt = 64,   // reflected directions tilted by 0.05 towards +y (about 3 degrees)
     kShadowNoOffset = 128,  // shadow rays start on the surface itself (self-shadowing acne)
+    kFrustumDropLeaf = 256, // each cell's frustum list loses its last leaf (pixels.h): what its test must see
 };
 
 // The three parts of every sample's radiance, split by the first specular event of its path (SPEC.md,
@@ -54,6 +55,7 @@ struct Settings {
     uint64_t seed;
     int threads;
     uint32_t faults = kNoFault;
+    bool frustum_lists = true;  // camera packets through their cell's frustum leaves (pixels.h); the same image
 };
 
 struct SceneData {

@@ -72,6 +72,7 @@ struct TileTracer {
     Rays camera;
     Packet shadow;
     Samples acc;
+    const LeafList* cam_list = nullptr;  // the camera packet's frustum leaves (pixels.h), or none: the tree
 
     // Recording (kRecord only): the lane being recorded (-1: none in this packet), the node recorded at each
     // depth of the current branch, and each depth's pending child factors (reflected, refracted).
@@ -136,7 +137,8 @@ struct TileTracer {
                 }
             }
         }
-        intersect_packet(s.bvh, p);
+        if (kind == NodeKind::Camera && cam_list) intersect_packet_listed(s.bvh, p, *cam_list);
+        else intersect_packet(s.bvh, p);
         // Per-lane lookups (primitive, material, normal) are a gather; the arithmetic after it is done on all
         // lanes at once, and each result is kept only for the lanes it belongs to.
         const V3 o = V3::load(p.ox, p.oy, p.oz), d = V3::load(p.dx, p.dy, p.dz);
