@@ -359,6 +359,8 @@ void intersect_packet(const Bvh& bvh, Packet& p) { traverse<false, kLanes>(bvh, 
 Mask occluded_packet(const Bvh& bvh, Packet& p) { return traverse<true, kLanes>(bvh, p); }
 
 void intersect_packet_listed(const Bvh& bvh, Packet& p, const LeafList& list) {
+    // No leaf in the frustum (the sky): every lane misses, whatever its octant; finish() made the records.
+    if (!list.tree && list.leaves.empty()) return;
     if (list.tree || !traverse_listed<kLanes>(bvh, p, list)) traverse<false, kLanes>(bvh, p);
 }
 
