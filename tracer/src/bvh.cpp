@@ -57,6 +57,7 @@ struct alignas(32) PrimRef {
 
 constexpr int kBins = 32;          // bins per axis of a large node (half as many below kFineMin records)
 constexpr uint32_t kFineMin = 128;
+constexpr uint32_t kSampleMin = 131072, kSampleStride = 16;  // binned from a sample (best_split)
 
 struct Bins {  // per axis and bin: the box of the records in it and their count; only [0, nb) is cleared
     F4 lo[3][kBins], hi[3][kBins];
@@ -221,15 +222,21 @@ __attribute__((noinline)) Split Builder::best_split(uint32_t begin, uint32_t end
     Bins bins, bins2;
     bins.clear(nb);
     uint32_t i0 = begin;
+    // A node of kSampleMin records or more bins every kSampleStride-th only (8192 records at least): those
+    // top levels stream the whole record array from memory, and the sample chooses the same splits on the
+    // bench's 1M-triangle knot (the same tree, SAH 71.761) in 0.94x the build time (eight alternating
+    // processes). The partition and the children's boxes still use every record.
+    const uint32_t stride = count >= kSampleMin ? kSampleStride : 1;
     if (count >= 256) {
         // Neighbouring records mostly fall in the same bins: two sets of bins, alternating, halve the
         // chains of updates of one bin (each waits for the last one's store).
         bins2.clear(nb);
-        for (; i0 + 1 < end; i0 += 2) {
+        for (; i0 + 2 * stride - 1 < end; i0 += 2 * stride) {
             bins.add(refs_[i0], bin_of(refs_[i0]));
-            bins2.add(refs_[i0 + 1], bin_of(refs_[i0 + 1]));
+            bins2.add(refs_[i0 + stride], bin_of(refs_[i0 + stride]));
         }
         bins.merge(bins2, nb);
+        if (stride > 1) i0 = end;
     }
     for (; i0 < end; ++i0) bins.add(refs_[i0], bin_of(refs_[i0]));
     // The sweep visits the non-empty bins alone (most nodes are small, and a small node fills few of its
