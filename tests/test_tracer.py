@@ -333,6 +333,8 @@ def test_bad_arguments_are_refused():
         tracer.render(s, spp=7)
     with pytest.raises(TypeError, match="scenes.Scene"):
         tracer.render("scene.toml")
+    with pytest.raises(ValueError, match="_frustum_lists"):
+        tracer.render(s, _frustum_lists="no")
 
 
 def run_cli(*args, cwd=ROOT):

@@ -122,6 +122,8 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
         raise ValueError(f"threads must be an integer from 1 to 1024 (got {threads!r})")
     if not isinstance(seed, int) or not 0 <= seed < 2 ** 63:
         raise ValueError(f"seed must be a non-negative integer (got {seed!r})")
+    if not isinstance(_frustum_lists, bool):
+        raise ValueError(f"_frustum_lists must be True or False (got {_frustum_lists!r})")
     assert 1 <= st.spp <= MAX_SPP
     core = core or prepare(scene)
     h, w = scene.camera.height, scene.camera.width

@@ -9,6 +9,13 @@
 
 namespace wt {
 
+// The direction through raster point (px, py) before normalisation, as camera_rays makes it for a packet
+// (pixels.h's frustum lists bound those rays with it).
+inline Vec3 camera_direction(const Camera& c, double px, double py) {
+    const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
+    return c.forward + c.right * (px * ax - c.tan_x) + c.up * (c.tan_y - py * ay);
+}
+
 // Origins, unit directions and tmax = inf for raster points (px, py) of all kLanes lanes.
 inline void camera_rays(const Camera& c, const double* px, const double* py, Packet& p) {
     const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;

@@ -252,6 +252,23 @@ WT_INLINE void leaf_hits(const Bvh& bvh, const BvhNode& nd, Packet& p, Mask live
     }
 }
 
+// The packet's direction signs as the float inverse has them (a -1e-50 component is +1e30 there): bit a of
+// negative for axis a (by one lane's signs when they are mixed), each axis's near and far plane as offsets
+// into a node's six floats, and whether the live lanes all share their signs.
+template <int W>
+WT_INLINE bool direction_signs(const VF<W>* r, Mask live, unsigned& negative, int* near, int* far) {
+    bool ordered = true;
+    negative = 0;
+    for (int a = 0; a < 3; ++a) {
+        const Mask neg = (r[a] < VF<W>(0.0f)) & live;
+        ordered = ordered && (neg == 0 || neg == live);
+        negative |= unsigned(neg != 0) << a;
+        near[a] = neg ? 3 + a : a;
+        far[a] = neg ? a : 3 + a;
+    }
+    return ordered;
+}
+
 // Depth-first over the flattened tree, near child first, for all lanes of the packet.
 // Closest hit: the lanes' tmax shrink as hits are found. Any hit: a lane leaves the packet at its first
 // hit. Returns the lanes that hit something (as packet lanes).
@@ -268,17 +285,9 @@ Mask traverse(const Bvh& bvh, Packet& p) {
     float_rays<W>(p, r);
     V tmax = V::load(p.tmax);
     VF<W> tmax_f = float_up(tmax);
-    // Direction signs as the float inverse has them (a -1e-50 component is +1e30 there).
-    unsigned negative = 0;
-    bool ordered = true;
+    unsigned negative;
     int near[3], far[3];
-    for (int a = 0; a < 3; ++a) {
-        const Mask neg = (r[a] < VF<W>(0.0f)) & live;
-        ordered = ordered && (neg == 0 || neg == live);
-        negative |= unsigned(neg != 0) << a;
-        near[a] = neg ? 3 + a : a;
-        far[a] = neg ? a : 3 + a;
-    }
+    const bool ordered = direction_signs<W>(r, live, negative, near, far);
     if constexpr (Ordered) {
         if (!ordered) return traverse<AnyHit, W, false>(bvh, p);
     }
@@ -332,16 +341,9 @@ bool traverse_listed(const Bvh& bvh, Packet& p, const LeafList& list) {
     // Monotone while every term of the float copy is finite, so that no slab term is NaN: a slack
     // (r[12] = -slack, float_rays) of at most 1e30 bounds every |o . inv| by about 1e36. Else the tree walk.
     if ((r[12] < VF<W>(-1e30f)) & live) return false;
-    unsigned negative = 0;
+    unsigned negative;
     int near[3], far[3];
-    for (int a = 0; a < 3; ++a) {
-        const Mask neg = (r[a] < VF<W>(0.0f)) & live;
-        if (neg != 0 && neg != live) return false;
-        negative |= unsigned(neg != 0) << a;
-        near[a] = neg ? 3 + a : a;
-        far[a] = neg ? a : 3 + a;
-    }
-    if (negative != list.negative) return false;
+    if (!direction_signs<W>(r, live, negative, near, far) || negative != list.negative) return false;
     V tmax = V::load(p.tmax);
     VF<W> tmax_f = float_up(tmax);
     for (const uint32_t leaf : list.leaves) {
@@ -359,9 +361,11 @@ void intersect_packet(const Bvh& bvh, Packet& p) { traverse<false, kLanes>(bvh, 
 Mask occluded_packet(const Bvh& bvh, Packet& p) { return traverse<true, kLanes>(bvh, p); }
 
 void intersect_packet_listed(const Bvh& bvh, Packet& p, const LeafList& list) {
-    // No leaf in the frustum (the sky): every lane misses, whatever its octant; finish() made the records.
-    if (!list.tree && list.leaves.empty()) return;
-    if (list.tree || !traverse_listed<kLanes>(bvh, p, list)) traverse<false, kLanes>(bvh, p);
+    if (list.tree) {
+        traverse<false, kLanes>(bvh, p);
+    } else if (!list.leaves.empty()) {  // else the sky: every lane misses, whatever its octant (finish() made the records)
+        if (!traverse_listed<kLanes>(bvh, p, list)) traverse<false, kLanes>(bvh, p);
+    }
 }
 
 namespace {

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "camera.h"
 #include "sampler.h"
 #include "scene.h"
 #include "simd.h"
@@ -59,10 +60,7 @@ struct TileRenderer : TileTracer<kRecord> {
     // centre ray; from: the list of an enclosing rectangle, or null for the whole tree.
     void frustum_list(double rx0, double ry0, double rx1, double ry1, const LeafList* from, LeafList& out) const {
         const Camera& c = s.camera;
-        const double ax = 2.0 / c.width * c.tan_x, ay = 2.0 / c.height * c.tan_y;
-        auto dir = [&](double px, double py) {  // camera_rays' direction before normalisation (camera.h)
-            return c.forward + c.right * (px * ax - c.tan_x) + c.up * (c.tan_y - py * ay);
-        };
+        auto dir = [&](double px, double py) { return camera_direction(c, px, py); };
         constexpr double pad = 0.01;
         const Vec3 corners[4] = {dir(rx0 - pad, ry0 - pad), dir(rx1 + pad, ry0 - pad), dir(rx1 + pad, ry1 + pad),
                                  dir(rx0 - pad, ry1 + pad)};
