@@ -66,12 +66,15 @@ def set_mi_threads(n):
 
 
 EQUAL_HEADER = (f"{'scene':23s} {'thr':>3s} {'tracer s':>9s} {'Mrays/s':>8s} {'camera':>7s} {'shadow':>7s} {'refl':>6s} "
-                f"{'refr':>6s} {'Mitsuba s':>9s} {'1st call':>8s} {'speed-up':>8s}")
+                f"{'refr':>6s} {'Mitsuba s':>9s} {'1st call':>8s} {'speed-up':>8s} {'best-of':>8s}")
 
 
 def _equal_row(s, threads, args, core, label=None) -> dict:
     """One scene at equal spp on ``threads`` threads, the two renderers alternated run by run (so that both
-    see the same spells of noise from the machine's neighbours), then the median of each; printed."""
+    see the same spells of noise from the machine's neighbours), then the median of each; printed.
+    Beside the medians' ratio (the speed-up the targets judge), the ratio of each side's fastest run
+    (best-of): this machine's noise only ever slows a run down, so the fastest runs estimate the undisturbed
+    ratio, and a target whose two figures disagree is decided by the noise, not by the code."""
     set_mi_threads(threads)
     first, _ = mitsuba_run(s, args.spp, seed=99)
     tt, mt, r = [], [], None
@@ -84,12 +87,13 @@ def _equal_row(s, threads, args, core, label=None) -> dict:
     st = r.stats
     row = {"scene": label or s.name, "threads": threads, "tracer_seconds": t, "mitsuba_seconds": m,
            "mitsuba_first_call_seconds": first, "speedup": m / t, "rays_per_second": st["rays"] / t,
+           "tracer_seconds_runs": tt, "mitsuba_seconds_runs": mt, "speedup_best_of": min(mt) / min(tt),
            "rays": {k: st[f"{k}_rays"] for k in ("camera", "shadow", "reflection", "refraction")},
            "bvh_seconds": st["bvh_seconds"], "primitives": st["primitives"]}
     rk = {k: v / t / 1e6 for k, v in row["rays"].items()}
     print(f"{row['scene']:23s} {threads:3d} {t:9.3f} {row['rays_per_second'] / 1e6:8.1f} {rk['camera']:7.1f} "
           f"{rk['shadow']:7.1f} {rk['reflection']:6.1f} {rk['refraction']:6.1f} {m:9.3f} {first:8.3f} "
-          f"{row['speedup']:7.2f}x", flush=True)
+          f"{row['speedup']:7.2f}x {row['speedup_best_of']:7.2f}x", flush=True)
     return row
 
 
@@ -407,7 +411,9 @@ def part_embree(args) -> dict:
             builds_e.append(embree(2)["build_seconds"])
         bt, be = statistics.median(builds_t), statistics.median(builds_e)
         out["build"].append({"triangles": len(mesh.faces), "tracer_seconds": bt, "embree_seconds": be,
-                             "ratio": be / bt, "tracer_sah_cost": core.sah_cost, "tracer_nodes": core.bvh_nodes})
+                             "ratio": be / bt, "tracer_seconds_runs": builds_t, "embree_seconds_runs": builds_e,
+                             "ratio_best_of": min(builds_e) / min(builds_t), "tracer_sah_cost": core.sah_cost,
+                             "tracer_nodes": core.bvh_nodes})
         for threads in (1, 2):
             # Three measures of the same rays, alternating: the tracer's whole render (shading, the film and
             # its output buffers included), its traversal alone (core.intersect_primary: the camera rays in
@@ -432,9 +438,18 @@ def part_embree(args) -> dict:
             print(f"{len(mesh.faces):>8d} triangles, {threads} thread(s): tracer {rays / t / 1e6:6.1f} Mrays/s "
                   f"(traversal alone {rays / i / 1e6:6.1f}), Embree {rays / e / 1e6:6.1f} Mrays/s: {e / t:.2f}x "
                   f"(traversal alone {e / i:.2f}x; hits {t_hits} and {hits})", flush=True)
-        print(f"{len(mesh.faces):>8d} triangles, BVH build: tracer {bt:.3f} s, Embree {be:.3f} s: {be / bt:.2f}x",
-              flush=True)
+        print(f"{len(mesh.faces):>8d} triangles, BVH build: tracer {bt:.3f} s, Embree {be:.3f} s: {be / bt:.2f}x "
+              f"(best-of {min(builds_e) / min(builds_t):.2f}x)", flush=True)
     return out
+
+
+def best_of(rows, key) -> str:
+    """The 3x target's worst case by the fastest runs (_equal_row), for its measured line; the verdict stays
+    with the medians, as issue 16's rule has it."""
+    if not rows or not all(key in r for r in rows):
+        return ""
+    worst = min(rows, key=lambda r: r[key])
+    return f"; best-of: worst {worst[key]:.2f}x ({worst['scene']})"
 
 
 def targets(eq_rows, table, scaling, embree=None, recorder=None, controls=()) -> list[dict]:
@@ -453,7 +468,7 @@ def targets(eq_rows, table, scaling, embree=None, recorder=None, controls=()) ->
                     f"worst {worst['speedup']:.2f}x ({worst['scene']}), median "
                     f"{statistics.median(r['speedup'] for r in two):.2f}x"
                     + "".join(f"; {c['of']} without its {c['without']} {c['speedup']:.2f}x" for c in controls
-                              if c["without"] == "mesh"),
+                              if c["without"] == "mesh") + best_of(two, "speedup_best_of"),
                     "met": worst["speedup"] >= 3})
     if table:
         ok = [r for r in table if r["tracer_error_at_equal_time"] is not None]
@@ -488,7 +503,10 @@ def targets(eq_rows, table, scaling, embree=None, recorder=None, controls=()) ->
         if worst:
             out.append({"target": "BVH build within 1.5x of Embree's default quality at 100k and 1M triangles",
                         "measured": ", ".join(f"{r['triangles']}: tracer {r['tracer_seconds']:.3f} s, Embree "
-                                              f"{r['embree_seconds']:.3f} s" for r in big),
+                                              f"{r['embree_seconds']:.3f} s" for r in big)
+                                    + ("; best-of: " + ", ".join(f"{r['triangles']} {1 / r['ratio_best_of']:.2f}x "
+                                                                 "Embree's time" for r in big)
+                                       if all("ratio_best_of" in r for r in big) else ""),
                         "met": all(r["tracer_seconds"] <= 1.5 * r["embree_seconds"] for r in big)})
     if recorder and recorder.get("rows"):
         m = recorder["median_ratio"]

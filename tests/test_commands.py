@@ -43,12 +43,17 @@ def test_benchmark_runs_and_records_its_targets(tmp_path):
     assert {"equal_spp", "scenes", "scaling", "targets", "machine", "versions", "settings"} <= set(data)
     assert "time to equal error" in r.stdout and "Targets (measured, not asserted)" in r.stdout
     assert data["scenes"]["hard_shadow"]["series"]["Mitsuba llvm"][0]["relative_mse"] > 0
+    for row in data["equal_spp"]:  # every run kept, and the best-of ratio made from them
+        assert len(row["tracer_seconds_runs"]) == len(row["mitsuba_seconds_runs"]) == 1
+        assert row["speedup_best_of"] == min(row["mitsuba_seconds_runs"]) / min(row["tracer_seconds_runs"])
     emb = data["embree"]  # the anchor runs where libembree-dev is installed (.ci/run installs it), else says why
     if "skipped" in emb:
         assert "libembree-dev" in emb["skipped"] or "compile" in emb["skipped"]
     else:
         assert [(r["triangles"] > 0, r["threads"]) for r in emb["primary"]] == [(True, 1), (True, 2)] * 2
         assert all(r["embree_hits"] > 0 and r["ratio"] > 0 for r in emb["primary"]) and len(emb["build"]) == 2
+        assert all(r["ratio_best_of"] == min(r["embree_seconds_runs"]) / min(r["tracer_seconds_runs"])
+                   for r in emb["build"])
         assert any("Embree-16" in t["target"] for t in data["targets"])
     # The recorder's A/B: the installed core against one built without the recorder, the same images.
     rec = data["recorder"]
@@ -133,3 +138,25 @@ def test_controls_render_scenes_without_their_meshes_or_spheres():
     (t3,) = [t for t in targets([fast], [], {}, controls=slow) if "3x Mitsuba" in t["target"]]
     assert t3["met"] and "glass_prism without its mesh 0.50x" in t3["measured"]
     assert "hard_shadow" not in t3["measured"]
+
+
+def test_targets_are_judged_by_the_medians_and_show_the_best_of_beside_them():
+    """The fastest runs' ratio is printed beside each speed target, never in its place: a median under the
+    line fails the target whatever the best-of says, and one over it passes."""
+    from reports.bench import targets
+    row = lambda name, med, best: {"scene": name, "threads": 2, "speedup": med, "speedup_best_of": best,  # noqa: E731
+                                   "rays_per_second": 1e9}
+    (t3,) = [t for t in targets([row("mesh_knot", 2.95, 3.2), row("cornell_box", 4.0, 3.1)], [], {})
+             if "3x Mitsuba" in t["target"]]
+    assert not t3["met"] and "worst 2.95x (mesh_knot)" in t3["measured"]
+    assert "best-of: worst 3.10x (cornell_box)" in t3["measured"]
+    (t3,) = [t for t in targets([row("mesh_knot", 3.05, 2.9)], [], {}) if "3x Mitsuba" in t["target"]]
+    assert t3["met"] and "best-of: worst 2.90x" in t3["measured"]
+    build = lambda n, t, e, best: {"triangles": n, "tracer_seconds": t, "embree_seconds": e, "ratio": e / t,  # noqa: E731
+                                   "ratio_best_of": best}
+    emb = {"build": [build(100_000, 0.031, 0.020, 0.020 / 0.027), build(1_000_000, 0.28, 0.2, 0.2 / 0.27)]}
+    (tb,) = [t for t in targets([], [], {}, embree=emb) if "BVH build" in t["target"]]
+    assert not tb["met"] and "best-of: 100000 1.35x Embree's time, 1000000 1.35x" in tb["measured"]
+    emb["build"][0] = build(100_000, 0.029, 0.020, 0.020 / 0.031)
+    (tb,) = [t for t in targets([], [], {}, embree=emb) if "BVH build" in t["target"]]
+    assert tb["met"] and "100000 1.55x Embree's time" in tb["measured"]
