@@ -335,6 +335,9 @@ def test_bad_arguments_are_refused():
         tracer.render("scene.toml")
     with pytest.raises(ValueError, match="_frustum_lists"):
         tracer.render(s, _frustum_lists="no")
+    for bad in (-1, 1025, "2", 2.0, True):
+        with pytest.raises(ValueError, match="_build_threads"):
+            tracer.prepare(s, _build_threads=bad)
 
 
 def run_cli(*args, cwd=ROOT):
@@ -440,10 +443,24 @@ def test_bvh_is_at_least_as_good_as_the_previous_builders():
     # makes 53.884 (bvh.cpp). A builder that makes a worse tree fails here before any timing shows it.
     core = tracer.prepare(_knot(28800))
     assert 40 < core.sah_cost <= 54.085
-    # Deterministic: the same tree every build (the subtrees built on other threads are appended in
-    # depth-first order).
+    # Deterministic: the same tree every build, node for node.
     again = tracer.prepare(_knot(28800))
-    assert (again.sah_cost, again.bvh_nodes) == (core.sah_cost, core.bvh_nodes)
+    assert (again.bvh_digest, again.sah_cost, again.bvh_nodes) == (core.bvh_digest, core.sah_cost, core.bvh_nodes)
+
+
+@pytest.mark.parametrize("n", [28800, 100_000])
+def test_bvh_build_is_the_same_tree_on_any_number_of_threads(n):
+    # The build's subtrees are tasks that whichever thread is free takes (bvh.cpp), so which thread builds
+    # what changes from build to build; their nodes are put together in the serial build's depth-first
+    # order. One thread builds the whole tree as one task, never put together: the reference. Two, three
+    # and eight threads (more than this machine's cores, so the schedule is the operating system's) must
+    # give it node for node, the prims in the same order.
+    s = _knot(n)
+    serial = tracer.prepare(s, _build_threads=1)
+    for k in (2, 3, 8, 0, 0):
+        core = tracer.prepare(s, _build_threads=k)
+        assert (core.bvh_digest, core.bvh_nodes) == (serial.bvh_digest, serial.bvh_nodes), k
+    assert serial.bvh_digest != tracer.prepare(_knot(4000)).bvh_digest  # the digest does tell trees apart
 
 
 def test_bvh_build_fits_a_small_thread_stack():

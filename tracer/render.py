@@ -93,11 +93,16 @@ def flatten(scene: Scene) -> dict:
                 width=scene.camera.width, height=scene.camera.height)
 
 
-def prepare(scene: Scene) -> "_core.Scene":
-    """Flattens the scene and builds its BVH once (reuse it for several renders of one scene)."""
+def prepare(scene: Scene, *, _build_threads: int = 0) -> "_core.Scene":
+    """Flattens the scene and builds its BVH once (reuse it for several renders of one scene).
+
+    ``_build_threads`` (for the tests) builds on that many threads instead of every hardware thread: the
+    same tree, node for node (``bvh_digest``)."""
     if not isinstance(scene, Scene):
         raise TypeError("tracer.render takes a scenes.Scene (use scenes.load(path))")
-    return _core.Scene(**flatten(scene))
+    if not isinstance(_build_threads, int) or isinstance(_build_threads, bool) or not 0 <= _build_threads <= 1024:
+        raise ValueError(f"_build_threads must be an integer from 0 to 1024 (got {_build_threads!r})")
+    return _core.Scene(**flatten(scene), build_threads=_build_threads)
 
 
 def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, threads: int | None = None,

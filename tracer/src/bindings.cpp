@@ -37,7 +37,9 @@ struct CoreScene {
 
     CoreScene(In2<double, 14> camera, In2<double, 10> materials, In2<double, 7> lights,
               In2<double, 4> spheres, InI sphere_shape, In2<double, 14> rects, InI rect_shape,
-              In2<double, 9> triangles, InI tri_shape, InI shape_material, int width, int height) {
+              In2<double, 9> triangles, InI tri_shape, InI shape_material, int width, int height,
+              int build_threads) {
+        require(build_threads >= 0 && build_threads <= 1024, "build_threads must be 0 to 1024");
         require(camera.shape(0) == 1, "camera must have one row");
         require(width > 0 && height > 0, "resolution must be positive");
         require(sphere_shape.shape(0) == spheres.shape(0) && rect_shape.shape(0) == rects.shape(0) &&
@@ -86,7 +88,7 @@ struct CoreScene {
         }
         nb::gil_scoped_release release;
         auto t0 = std::chrono::steady_clock::now();
-        bvh.build();
+        bvh.build(static_cast<unsigned>(build_threads));
         build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }
 
@@ -201,9 +203,9 @@ NB_MODULE(_core, m) {
     m.attr("FAULT_FRUSTUM_DROP_LEAF") = static_cast<uint32_t>(wt::kFrustumDropLeaf);
     nb::class_<CoreScene>(m, "Scene", "A flattened scene with its BVH built.")
         .def(nb::init<In2<double, 14>, In2<double, 10>, In2<double, 7>, In2<double, 4>, InI, In2<double, 14>,
-                      InI, In2<double, 9>, InI, InI, int, int>(),
+                      InI, In2<double, 9>, InI, InI, int, int, int>(),
              "camera"_a, "materials"_a, "lights"_a, "spheres"_a, "sphere_shape"_a, "rects"_a, "rect_shape"_a,
-             "triangles"_a, "tri_shape"_a, "shape_material"_a, "width"_a, "height"_a)
+             "triangles"_a, "tri_shape"_a, "shape_material"_a, "width"_a, "height"_a, "build_threads"_a = 0)
         .def_ro("build_seconds", &CoreScene::build_seconds)
         // The bench's intersect-only measure (primary.cpp): {"seconds", "hits"}.
         .def("intersect_primary", [](const CoreScene& s, int threads) {
@@ -221,6 +223,7 @@ NB_MODULE(_core, m) {
         .def_prop_ro("bvh_nodes", [](const CoreScene& s) { return s.data.bvh.nodes.size(); })
         .def_prop_ro("primitives", [](const CoreScene& s) { return s.data.bvh.prims.size(); })
         .def_prop_ro("sah_cost", [](const CoreScene& s) { return s.data.bvh.sah_cost(); })
+        .def_prop_ro("bvh_digest", [](const CoreScene& s) { return s.data.bvh.digest(); })
         .def("render", &CoreScene::render, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
              "threads"_a, "image"_a, "variance"_a, "shape_id"_a, "material"_a, "reflection"_a,
              "refraction"_a, "occluded"_a, "components"_a, "component_variance"_a, "control"_a, "faults"_a = 0,

@@ -2,7 +2,12 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
+#include <condition_variable>
 #include <cstring>
+#include <deque>
+#include <memory>
+#include <mutex>
 #include <thread>
 
 #include "threads.h"
@@ -106,8 +111,15 @@ struct Split {  // a node's best binned split: its cost, axis and first right bi
     }
 };
 
-struct BuildOut {  // a subtree under construction: its nodes, depth-first
-    std::vector<BvhNode> nodes;
+// A subtree under construction: its nodes, depth-first, less the second subtrees handed to other tasks.
+// Such a subtree (links) goes in before local node `at` (just after the first subtree of `node`), and
+// becomes `node`'s second child when the tasks are put together (Builder::assemble).
+struct Link {
+    uint32_t node, at, task;
+};
+struct BuildOut {
+    Buffer<BvhNode> nodes;
+    std::vector<Link> links;  // in the order made: for one `at`, the deeper node's first
 };
 
 constexpr uint32_t kLeafMax = 4;
@@ -118,7 +130,8 @@ constexpr uint32_t kLeafMax = 4;
 // cornell_box, 4 % on glass_prism, 2.5 % on facing_mirrors, the same images; level on grids of 10 to 1000
 // spheres and 2 % slower on a knot of 1000 triangles, hence the bound.
 constexpr uint32_t kSmallScene = 16;
-constexpr uint32_t kParallelMin = 4096;  // smaller subtrees are built on the thread that reaches them
+constexpr uint32_t kTaskMin = 256;  // smaller subtrees are built by the task that reaches them
+constexpr uint32_t kParallelMin = 4096;  // a smaller scene is built on the calling thread alone
 
 // Runs f(k, lo, hi) over [0, n) in at most ``parts`` about equal chunks k, on as many threads (this one
 // included).
@@ -139,8 +152,8 @@ public:
         : prims_(prims), refs_(refs), all_triangles_(all_triangles),
           leaf_max_(prims.size() <= kSmallScene ? 1 : kLeafMax) {}
 
-    uint32_t build(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, BuildOut& out, int depth,
-                   int par);
+    // The whole tree over [0, n), built by `threads` threads, into nodes in depth-first order.
+    void run(uint32_t n, const Box4& box, const Box4& cbox, unsigned threads, Buffer<BvhNode>& nodes);
 
 private:
     const Buffer<Prim>& prims_;
@@ -169,32 +182,143 @@ private:
         nd.triangles_only = only;
         return node_index;
     }
+    uint32_t build(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, BuildOut& out, int depth);
     uint32_t children(uint32_t begin, uint32_t mid, uint32_t end, const Box4 (&box)[2], const Box4 (&cbox)[2],
-                      BuildOut& out, int depth, int par);
+                      BuildOut& out, int depth, uint32_t node_index);
     Split best_split(uint32_t begin, uint32_t end, const Box4& cbox) const;
+
+    // Tasks: subtrees built by whichever thread is free (the first the root). A task's second subtrees
+    // become tasks of their own while fewer are waiting than there are threads, so that a thread that
+    // finishes early finds work instead of waiting for the other's larger half.
+    struct Task {
+        uint32_t begin, end;
+        Box4 box, cbox;
+        int depth;
+        BuildOut out;
+    };
+    std::vector<std::unique_ptr<Task>> tasks_;
+    std::deque<uint32_t> waiting_;  // oldest (largest) first
+    std::mutex m_;
+    std::condition_variable cv_;
+    unsigned threads_ = 1, busy_ = 0;
+    uint32_t new_task(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, int depth);
+    void work();
+    void assemble(Buffer<BvhNode>& nodes);
 };
 
-// Builds the two children of a node: the first here, the second on another thread while ``par`` > 0 and
-// the node is large (a subtree is built into its own buffers and appended: the same depth-first layout,
-// so the same tree as a serial build, whatever the number of threads). Returns the second child's index.
-uint32_t Builder::children(uint32_t begin, uint32_t mid, uint32_t end, const Box4 (&box)[2], const Box4 (&cbox)[2],
-                           BuildOut& out, int depth, int par) {
-    if (par > 0 && end - begin >= kParallelMin) {
-        BuildOut right;
-        right.nodes.reserve(2 * (end - mid));
-        on_threads(2, [&](int t) {  // the left subtree on this thread, the right one on another
-            if (t == 0) build(begin, mid, box[0], cbox[0], out, depth + 1, par - 1);
-            else build(mid, end, box[1], cbox[1], right, depth + 1, par - 1);
-        });
-        const uint32_t second = static_cast<uint32_t>(out.nodes.size());
-        for (BvhNode nd : right.nodes) {
-            nd.first += nd.count ? 0 : second;  // leaves index the records, which are shared
-            out.nodes.push_back(nd);
+uint32_t Builder::new_task(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, int depth) {
+    auto t = std::make_unique<Task>();
+    t->begin = begin; t->end = end; t->box = box; t->cbox = cbox; t->depth = depth;
+    t->out.nodes.reserve(2 * size_t(end - begin));
+    std::lock_guard<std::mutex> l(m_);
+    const uint32_t id = static_cast<uint32_t>(tasks_.size());
+    tasks_.push_back(std::move(t));
+    waiting_.push_back(id);
+    cv_.notify_one();
+    return id;
+}
+
+// A thread's loop: the next waiting task, until none waits and none is being built (a task being built may
+// still make new ones).
+void Builder::work() {
+    for (;;) {
+        Task* t;
+        {
+            std::unique_lock<std::mutex> l(m_);
+            cv_.wait(l, [&] { return !waiting_.empty() || busy_ == 0; });
+            if (waiting_.empty()) return;
+            t = tasks_[waiting_.front()].get();
+            waiting_.pop_front();
+            ++busy_;
         }
-        return second;
+        build(t->begin, t->end, t->box, t->cbox, t->out, t->depth);
+        std::lock_guard<std::mutex> l(m_);
+        if (--busy_ == 0 && waiting_.empty()) cv_.notify_all();
     }
-    build(begin, mid, box[0], cbox[0], out, depth + 1, 0);
-    return build(mid, end, box[1], cbox[1], out, depth + 1, 0);
+}
+
+// The tasks' nodes put together in depth-first order, each linked subtree just after the first subtree of
+// its node: the layout a serial build makes, whoever built which part. Where each task's subtree starts
+// and how far its own nodes move (by the linked subtrees before them) comes first, from the sizes; then
+// the nodes are copied over, on all threads.
+void Builder::assemble(Buffer<BvhNode>& nodes) {
+    const size_t nt = tasks_.size();
+    // A task's links are tasks made while it was built, after it: sizes from the last, starts from the first.
+    std::vector<size_t> size(nt), start(nt);
+    std::vector<std::vector<size_t>> before(nt);  // before[t][k]: nodes of t's first k linked subtrees
+    for (size_t t = nt; t-- > 0;) {
+        size[t] = tasks_[t]->out.nodes.size();
+        for (const Link& l : tasks_[t]->out.links) size[t] += size[l.task];
+    }
+    start[0] = 0;
+    for (size_t t = 0; t < nt; ++t) {
+        const std::vector<Link>& links = tasks_[t]->out.links;
+        before[t].assign(links.size() + 1, 0);
+        for (size_t k = 0; k < links.size(); ++k) {
+            start[links[k].task] = start[t] + links[k].at + before[t][k];
+            before[t][k + 1] = before[t][k] + size[links[k].task];
+        }
+    }
+    nodes.resize(size[0]);
+    constexpr uint32_t kChunk = 8192;
+    std::vector<std::array<uint32_t, 3>> chunks;  // task, first and end local node
+    for (size_t t = 0; t < nt; ++t)
+        for (uint32_t a = 0, n = static_cast<uint32_t>(tasks_[t]->out.nodes.size()); a < n; a += kChunk)
+            chunks.push_back({static_cast<uint32_t>(t), a, std::min(n, a + kChunk)});
+    std::atomic<size_t> next{0};
+    on_threads(static_cast<int>(threads_), [&](int) {
+        for (size_t c; (c = next.fetch_add(1)) < chunks.size();) {
+            const uint32_t t = chunks[c][0];
+            const BuildOut& out = tasks_[t]->out;
+            const std::vector<Link>& links = out.links;
+            // Where local node i lands: after the linked subtrees that go in before it (at <= i).
+            auto pos = [&](uint32_t i) {
+                const size_t k = std::upper_bound(links.begin(), links.end(), i,
+                                                  [](uint32_t v, const Link& l) { return v < l.at; }) - links.begin();
+                return start[t] + i + before[t][k];
+            };
+            for (uint32_t i = chunks[c][1]; i < chunks[c][2]; ++i) {
+                BvhNode nd = out.nodes[i];
+                if (nd.count == 0) {
+                    if (nd.first != 0) {
+                        nd.first = static_cast<uint32_t>(pos(nd.first));
+                    } else {  // a linked node (a second child is never at 0)
+                        for (const Link& l : links)
+                            if (l.node == i) nd.first = static_cast<uint32_t>(start[l.task]);
+                    }
+                }
+                nodes[pos(i)] = nd;
+            }
+        }
+    });
+}
+
+void Builder::run(uint32_t n, const Box4& box, const Box4& cbox, unsigned threads, Buffer<BvhNode>& nodes) {
+    threads_ = std::max(1u, threads);
+    new_task(0, n, box, cbox, 0);
+    on_threads(static_cast<int>(threads_), [&](int) { work(); });
+    if (tasks_.size() == 1) nodes.swap(tasks_[0]->out.nodes);  // built by one task: already in place
+    else assemble(nodes);
+}
+
+// Builds the two children of a node (node_index in out): the first here, the second too, or as a task of
+// its own when it is large and fewer tasks wait than there are threads. Returns the second child's
+// index in out (0 for a task: assemble links it).
+uint32_t Builder::children(uint32_t begin, uint32_t mid, uint32_t end, const Box4 (&box)[2], const Box4 (&cbox)[2],
+                           BuildOut& out, int depth, uint32_t node_index) {
+    bool task = false;
+    if (threads_ > 1 && end - mid >= kTaskMin) {
+        std::lock_guard<std::mutex> l(m_);
+        task = waiting_.size() < threads_;
+    }
+    if (task) {
+        const uint32_t id = new_task(mid, end, box[1], cbox[1], depth + 1);
+        build(begin, mid, box[0], cbox[0], out, depth + 1);
+        out.links.push_back(Link{node_index, static_cast<uint32_t>(out.nodes.size()), id});
+        return 0;
+    }
+    build(begin, mid, box[0], cbox[0], out, depth + 1);
+    return build(mid, end, box[1], cbox[1], out, depth + 1);
 }
 
 // Binned SAH over the centroid box, the three axes binned together: the best split of [begin, end). Not
@@ -271,8 +395,7 @@ __attribute__((noinline)) Split Builder::best_split(uint32_t begin, uint32_t end
     return out;
 }
 
-uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, BuildOut& out, int depth,
-                        int par) {
+uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box4& cbox, BuildOut& out, int depth) {
     const uint32_t node_index = static_cast<uint32_t>(out.nodes.size());
     out.nodes.push_back(BvhNode{});
     {
@@ -285,7 +408,7 @@ uint32_t Builder::build(uint32_t begin, uint32_t end, const Box4& box, const Box
 
     // The node becomes an inner node over [begin, mid) and [mid, end), whose boxes are b and c.
     auto inner = [&](uint32_t mid, const Box4 (&b)[2], const Box4 (&c)[2], int axis) {
-        const uint32_t second = children(begin, mid, end, b, c, out, depth, par);
+        const uint32_t second = children(begin, mid, end, b, c, out, depth, node_index);
         BvhNode& nd = out.nodes[node_index];
         nd.first = second;
         nd.count = 0;
@@ -379,7 +502,7 @@ Aabb Bvh::bounds(const Prim& p) const {
     return b;
 }
 
-void Bvh::build() {
+void Bvh::build(unsigned threads) {
     const uint32_t n = static_cast<uint32_t>(prims.size());
     BuildOut out;
     if (n == 0) {
@@ -389,7 +512,7 @@ void Bvh::build() {
         nodes.swap(out.nodes);
     } else {
         Buffer<PrimRef> refs(n);
-        const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
+        const unsigned hw = threads ? threads : std::max(1u, std::thread::hardware_concurrency());
         std::vector<std::array<Box4, 2>> part_bounds(hw);  // per chunk: box, centroid box
         parallel_for(n, hw, 16384, [&](unsigned k, uint32_t lo, uint32_t hi) {
             Box4 box, cbox;
@@ -407,12 +530,8 @@ void Bvh::build() {
         });
         Box4 box, cbox;
         for (const auto& pb : part_bounds) { box.grow(pb[0]); cbox.grow(pb[1]); }
-        out.nodes.reserve(2 * size_t(n));
-        int par = 0;  // levels whose second subtree is built on a thread of its own: about 2 per core
-        while ((1u << par) < 2 * hw && par < 6) ++par;
         const bool all_triangles = triangles.size() == n;
-        Builder(prims, refs, all_triangles).build(0, n, box, cbox, out, 0, par);
-        nodes.swap(out.nodes);
+        Builder(prims, refs, all_triangles).run(n, box, cbox, n >= kParallelMin ? hw : 1, nodes);
         // The prims in leaf order, and the triangles at their prims' indices (the slots of other prims stay
         // unused), so that a leaf's triangles are neighbours in memory and the traversal reads them without
         // going through the prim: on a million-triangle mesh each indirection was one more cache miss.
@@ -431,6 +550,21 @@ void Bvh::build() {
         prims.swap(ordered);
         triangles.swap(tris);
     }
+}
+
+uint64_t Bvh::digest() const {
+    uint64_t h = 1469598103934665603ULL;  // FNV-1a
+    auto mix = [&h](const void* p, size_t n) {
+        for (size_t i = 0; i < n; ++i) h = (h ^ static_cast<const unsigned char*>(p)[i]) * 1099511628211ULL;
+    };
+    static_assert(sizeof(BvhNode) == 32, "no padding in a node");  // (and every node is zeroed when made)
+    mix(nodes.data(), nodes.size() * sizeof(BvhNode));
+    for (const Prim& p : prims) {
+        mix(&p.kind, sizeof p.kind);
+        mix(&p.index, sizeof p.index);
+        mix(&p.shape, sizeof p.shape);
+    }
+    return h;
 }
 
 double Bvh::sah_cost() const {

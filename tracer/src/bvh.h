@@ -57,10 +57,13 @@ public:
     std::vector<Rect> rects;
     Buffer<Triangle> triangles;  // after build(): indexed by prim, so a leaf's triangles are its prims' slots
     Buffer<Prim> prims;  // reordered by the build
-    std::vector<BvhNode> nodes;
+    Buffer<BvhNode> nodes;
 
-    void build();  // traversal is in packet.cpp: rays are always traced in packets
+    // On `threads` threads (0: every hardware thread); the same tree, node for node, on any number.
+    // Traversal is in packet.cpp: rays are always traced in packets.
+    void build(unsigned threads = 0);
     double sah_cost() const;  // the tree's surface-area cost (inner nodes 1, primitives 1), for the bench
+    uint64_t digest() const;  // a hash of the nodes and of the prims' order, for the tests
     Aabb bounds(const Prim& p) const;  // padded by a few ulps (bvh.cpp)
     // The unit normal of triangle i, made when a hit is shaded: storing one per triangle cost the build
     // 24 bytes of fresh memory per triangle, more than computing it per shaded packet costs the render.
