@@ -504,12 +504,9 @@ Aabb Bvh::bounds(const Prim& p) const {
 
 void Bvh::build(unsigned threads) {
     const uint32_t n = static_cast<uint32_t>(prims.size());
-    BuildOut out;
     if (n == 0) {
-        out.nodes.push_back(BvhNode{});
-        out.nodes.back().count = 0;
-        out.nodes.back().set_box(Aabb{});  // empty: no ray enters it
-        nodes.swap(out.nodes);
+        nodes.assign(1, BvhNode{});  // one empty leaf (count 0) whose box no ray enters
+        nodes[0].set_box(Aabb{});
     } else {
         Buffer<PrimRef> refs(n);
         const unsigned hw = threads ? threads : std::max(1u, std::thread::hardware_concurrency());
