@@ -29,17 +29,60 @@ import sys
 
 import numpy as np
 
-EPS = 1e-4  # how far a secondary ray starts off the surface, relative to max(1, |p|): a typical choice
 LEAF = 16  # triangles per BVH leaf
-MIN_WEIGHT = 1e-4  # reflected and refracted rays of less weight are not traced (SPEC.md)
+
+
+class Choices:
+    """Choices two correct Whitted tracers make differently (SPEC.md, "Choices left to the tracer"). The
+    defaults are typical; every combination of the command-line switches that set them must pass the gate."""
+    offset = 1e-4  # how far a secondary ray starts off the surface (--offset)
+    relative = True  # ... times max(1, |p|) (--offset-rule relative), or a fixed distance (fixed)
+    along = "normal"  # ... along the surface normal, or along the ray itself, as a t_min (--offset-along ray)
+    shadow_short = False  # shadow rays stop `offset` before the light (--shadow-end short)
+    min_weight = 1e-4  # reflected and refracted rays of less weight are not traced; 0: none (--min-weight)
+    float32 = False  # rays and hit points stored in float32 (--float32)
+    ties_last = False  # of two hits at the same distance, the later shape wins (--ties last)
+    tir_strict = False  # total internal reflection when sin^2 > 1, not >= 1 (--tir strict)
+
+
+OPT = Choices()
 # Bugs a student might write, planted on request (--fault) so that the suite's tests can show the gate
-# catching them and naming the right region; never set by default.
-FAULTS = ("eta_inverted", "no_shadows", "fresnel_constant", "reflect_off_axis", "shadow_offset")
+# catching them and its diagnosis naming the right step of the lecture; never set by default.
+FAULTS = ("half_pixel", "fov_wide", "flip_y",  # camera and ray generation
+          "sphere_far_root", "mesh_holes", "rect_wide",  # intersection
+          "no_cosine", "no_falloff", "albedo_no_pi", "checker_swapped",  # Lambert shading
+          "ambient_missing", "ambient_shadowed",  # ambient
+          "no_shadows", "shadow_offset", "shadow_unbounded", "shadow_no_offset",  # shadow rays
+          "reflect_off_axis", "mirror_no_reflectance",  # mirror reflection
+          "eta_inverted", "no_eta2", "refract_no_bend",  # refraction
+          "fresnel_constant", "fresnel_schlick", "fresnel_rs_only",  # Fresnel
+          "tir_dropped", "tir_half",  # total internal reflection
+          "depth_short", "depth_long",  # the depth limit
+          "centers_corner", "jitter_half",  # the sample pattern
+          "srgb_output", "bgr_channels")  # output encoding and channels
 FAULT = set()
 
 
 def normalize(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def stored(a):
+    """A ray's or a hit's coordinates as the tracer keeps them (float32 with --float32)."""
+    return a.astype(np.float32).astype(np.float64) if OPT.float32 else a
+
+
+def offset(p):
+    """How far a ray leaving p starts from it (a column, for broadcasting)."""
+    e = np.full(len(p), OPT.offset)
+    if OPT.relative:
+        e = e * np.maximum(1.0, np.abs(p).max(1))
+    return e[:, None]
+
+
+def leave(p, side, d):
+    """The start of a ray leaving p in direction d, on the side of the surface that ``side`` points to."""
+    return stored(p + (d if OPT.along == "ray" else side) * offset(p))
 
 
 def dot(a, b):
@@ -57,6 +100,8 @@ def hit_sphere(o, d, center, radius):
     ok = disc >= 0
     s = np.sqrt(np.where(ok, disc, 0))
     t0, t1 = -b - s, -b + s
+    if "sphere_far_root" in FAULT:
+        return np.where(ok & (t1 > 0), t1, np.inf)
     t = np.where(ok & (t0 > 0), t0, np.where(ok & (t1 > 0), t1, np.inf))
     return t
 
@@ -69,6 +114,8 @@ def hit_rectangle(o, d, rect):
     p = o + d * t[:, None]
     a, b = (p - c) @ np.array(rect["u"]), (p - c) @ np.array(rect["v"])
     hu, hv = rect["half_size"]
+    if "rect_wide" in FAULT:  # the size taken for the half size along u
+        hu = 2 * hu
     inside = (np.abs(a) <= hu) & (np.abs(b) <= hv) & (t > 0) & np.isfinite(t)
     return np.where(inside, t, np.inf)
 
@@ -127,6 +174,8 @@ class MeshBVH:
             return
         # Moller-Trumbore, rays x triangles of the leaf
         ro, rd = o[rays][:, None, :], d[rays][:, None, :]
+        if "mesh_holes" in FAULT:  # the last triangle of every leaf is skipped
+            idx = idx[:-1]
         e1, e2, v0 = self.e1[idx][None], self.e2[idx][None], self.v0[idx][None]
         pv = np.cross(rd, e2)
         det = np.einsum("rtk,rtk->rt", e1, pv)
@@ -141,7 +190,7 @@ class MeshBVH:
         t = np.where(ok, t, np.inf)
         k = np.argmin(t, axis=1)
         tk = t[np.arange(len(rays)), k]
-        closer = tk < t_best[rays]
+        closer = (tk <= t_best[rays]) & np.isfinite(tk) if OPT.ties_last else tk < t_best[rays]
         t_best[rays[closer]] = tk[closer]
         tri[rays[closer]] = idx[k[closer]]
 
@@ -169,7 +218,7 @@ class Scene:
                 shape[hit] = i
                 normal[hit] = self.bvh[i].normals[tri[hit]]
                 continue
-            closer = ti < t
+            closer = ((ti <= t) & np.isfinite(ti)) if OPT.ties_last else ti < t
             t[closer] = ti[closer]
             shape[closer] = i
             if s["type"] == "sphere":
@@ -200,41 +249,100 @@ def albedo_at(scene, shape_idx, p):
             a = q @ np.array(s["u"]) + s["half_size"][0]
             b = q @ np.array(s["v"]) + s["half_size"][1]
             odd = (np.floor(a / m["square"]) + np.floor(b / m["square"])) % 2 == 1
+            if "checker_swapped" in FAULT:
+                odd = ~odd
             out[sel] = np.where(odd[:, None], m["albedo1"], m["albedo0"])
     return out
 
 
-def direct_light(scene, p, nf, albedo, weight, lights, ambient):
+class Recorder:
+    """The ray tree of one camera sample, as SPEC.md's "Your own ray tree" asks for it: one node per ray,
+    parents before children, filled in as the wavefronts trace it."""
+
+    def __init__(self):
+        self.nodes = []
+
+    def add(self, kind, parent, depth, origin, direction, weight, factor, light=-1):
+        self.nodes.append({"kind": kind, "parent": int(parent), "depth": int(depth), "origin": list(map(float, origin)),
+                           "direction": list(map(float, direction)), "weight": list(map(float, weight)),
+                           "factor": list(map(float, factor)), "light": int(light), "shape": -1})
+        return len(self.nodes) - 1
+
+    def set(self, i, **kw):
+        self.nodes[i].update({k: (list(map(float, v)) if isinstance(v, np.ndarray) else v) for k, v in kw.items()})
+
+    def tree(self, point):
+        """Each node's radiance, leaves first: what it adds itself plus its children's, each times its factor."""
+        rad = [np.asarray(n.get("local", [0.0] * 3), float) for n in self.nodes]
+        for i in range(len(self.nodes) - 1, 0, -1):
+            n = self.nodes[i]
+            f = np.ones(3) if n["kind"] == "shadow" else np.asarray(n["factor"])
+            rad[n["parent"]] = rad[n["parent"]] + f * rad[i]
+        for n, r in zip(self.nodes, rad):
+            n["radiance"] = [float(c) for c in r]
+        return {"point": [float(c) for c in point], "value": self.nodes[0]["radiance"], "nodes": self.nodes}
+
+
+def direct_light(scene, p, nf, albedo, weight, lights, ambient, rec=None, nid=None):
     """Ambient plus every light through its shadow ray, for diffuse hits p with normals nf facing the viewer."""
-    L = albedo * ambient
+    amb = albedo * ambient * (0.0 if "ambient_missing" in FAULT else 1.0)
+    L = amb
+    unlit = np.ones(len(p), bool)
     # The light's geometry (cos, r^2) is that of the hit point itself; only the shadow ray starts off the
     # surface (measuring cos and r from the moved point biases every lit pixel, by 2e-5 on two_lights).
-    origin = p + nf * (EPS * np.maximum(1.0, np.abs(p).max(1)))[:, None]
-    if "shadow_offset" in FAULT:
-        origin = origin + nf * 0.05  # starts far off the surface
-    for light in lights:
+    for k_light, light in enumerate(lights):
         if light["type"] == "point":
             to = np.array(light["position"]) - p
             dist = np.linalg.norm(to, axis=1)
             l = to / dist[:, None]
-            power = np.array(light["intensity"])[None] / (dist * dist)[:, None]
-            shadow_to = np.array(light["position"]) - origin
-            shadow_dist = np.linalg.norm(shadow_to, axis=1)
-            shadow_d = shadow_to / shadow_dist[:, None]
+            power = np.array(light["intensity"])[None] / (1.0 if "no_falloff" in FAULT else (dist * dist)[:, None])
         else:
             l = np.broadcast_to(-np.array(light["direction"]), p.shape).copy()
             power = np.broadcast_to(np.array(light["irradiance"]), p.shape)
+        origin = leave(p, nf, l) if "shadow_no_offset" not in FAULT else p
+        if "shadow_offset" in FAULT:
+            origin = origin + nf * 0.05  # starts far off the surface
+        if light["type"] == "point":
+            shadow_to = np.array(light["position"]) - origin
+            shadow_dist = np.linalg.norm(shadow_to, axis=1)
+            shadow_d = shadow_to / shadow_dist[:, None]
+            if OPT.shadow_short:
+                shadow_dist = shadow_dist - offset(p)[:, 0]
+            if "shadow_unbounded" in FAULT:  # anything beyond the light blocks it too
+                shadow_dist = np.full(len(p), np.inf)
+        else:
             shadow_d, shadow_dist = l, np.full(len(p), np.inf)
         cos = dot(nf, l)
         facing = cos > 0
         lit = facing.copy()
         if "no_shadows" not in FAULT:
             lit[facing] = ~scene.occluded(origin[facing], shadow_d[facing], shadow_dist[facing])
-        L = L + np.where(lit[:, None], albedo / np.pi * power * cos[:, None], 0)
+        unlit &= ~lit
+        brdf = albedo if "albedo_no_pi" in FAULT else albedo / np.pi
+        term = np.where(lit[:, None], brdf * power * (1.0 if "no_cosine" in FAULT else cos[:, None]), 0)
+        L = L + term
+        if rec is not None:
+            for j in range(len(p)):
+                s = rec.add("shadow", nid[j], rec.nodes[nid[j]]["depth"] + 1, origin[j], shadow_d[j], weight[j],
+                            np.ones(3), light=k_light)
+                status = "behind" if not facing[j] else ("lit" if lit[j] else "occluded")
+                blocker = -1
+                if status == "occluded":
+                    _, sh, _ = scene.intersect(origin[j:j + 1], shadow_d[j:j + 1], tmax=shadow_dist[j:j + 1])
+                    blocker = int(sh[0])
+                rec.set(s, status=status, shape=blocker, cos=float(abs(cos[j])), local=term[j])
+    if "ambient_shadowed" in FAULT:  # ambient only where some light reaches
+        L = L - np.where(unlit[:, None], amb, 0)
+        amb = amb - np.where(unlit[:, None], amb, 0)
+    if rec is not None:
+        for j in range(len(p)):
+            rec.set(nid[j], albedo=albedo[j], local=amb[j])
     return L * weight
 
 
-def render(data, spp, pattern, seed):
+def render(data, spp, pattern, seed, rec=None, pick=None):
+    """The image and its components; with ``rec`` (a Recorder), one camera sample alone, ``pick`` = (x, y,
+    sample index), its tree recorded (and its raster point in ``rec.point``)."""
     scene = Scene(data)
     cam, st = data["camera"], data["render"]
     W, H = cam["width"], cam["height"]
@@ -246,52 +354,82 @@ def render(data, spp, pattern, seed):
         if k * k != spp:
             raise SystemExit(f"--spp {spp}: the centers pattern needs a perfect square")
         fx, fy = ((s % k) + 0.5) / k, ((s // k) + 0.5) / k
+        if "centers_corner" in FAULT:  # the strata's corners, not their centres
+            fx, fy = (s % k) / k, (s // k) / k
         px = (i[:, None] + fx[None]).ravel()
         py = (j[:, None] + fy[None]).ravel()
     else:
         rng = np.random.default_rng(seed)
         u = rng.random((W * H, spp, 2))
+        if "jitter_half" in FAULT:  # jitter over half of each stratum
+            u = u * 0.5
         if k * k == spp:  # one point in each of k x k strata
             u = (np.stack([s % k, s // k], -1)[None] + u) / k
         px = (i[:, None] + u[..., 0]).ravel()
         py = (j[:, None] + u[..., 1]).ravel()
+    if rec is not None:
+        at = (pick[1] * W + pick[0]) * spp + pick[2]
+        px, py = px[at:at + 1], py[at:at + 1]
+        rec.point = (float(px[0]), float(py[0]))
     f, r, up = (np.array(cam[x]) for x in ("forward", "right", "up"))
-    sx = (2 * px / W - 1) * cam["tan_x"]
-    sy = (1 - 2 * py / H) * cam["tan_y"]
-    d = normalize(f[None] + sx[:, None] * r[None] + sy[:, None] * up[None])
+    if "half_pixel" in FAULT:  # pixel corners taken for pixel centres
+        px, py = px + 0.5, py + 0.5
+    tan_x, tan_y = cam["tan_x"], cam["tan_y"]
+    if "fov_wide" in FAULT:  # the field of view 5 % too wide
+        tan_x, tan_y = tan_x * 1.05, tan_y * 1.05
+    sx = (2 * px / W - 1) * tan_x
+    sy = (1 - 2 * py / H) * tan_y
+    if "flip_y" in FAULT:  # row 0 taken for the bottom
+        sy = -sy
+    d = stored(normalize(f[None] + sx[:, None] * r[None] + sy[:, None] * up[None]))
     o = np.broadcast_to(np.array(cam["eye"]), d.shape).copy()
     n_samples = len(d)
     # Per component (0 direct, 1 via reflection, 2 via refraction: the first specular event of the path).
     radiance = np.zeros((3, n_samples, 3))
     background, ambient = np.array(st["background"]), np.array(st["ambient"])
 
-    # A wavefront: origins, directions, weights, the sample each ray adds to, and its component.
-    wave = (o, d, np.ones((n_samples, 3)), np.arange(n_samples), np.zeros(n_samples, int))
-    for depth in range(st["max_depth"] + 1):
-        o, d, w, sample, comp = wave
+    # A wavefront: origins, directions, weights, the sample each ray adds to, its component and (when a tree
+    # is recorded) its node.
+    nid = np.zeros(n_samples, int)
+    if rec is not None:
+        rec.add("camera", -1, 0, o[0], d[0], np.ones(3), np.ones(3))
+    wave = (o, d, np.ones((n_samples, 3)), np.arange(n_samples), np.zeros(n_samples, int), nid)
+    max_depth = st["max_depth"] + (-1 if "depth_short" in FAULT else 1 if "depth_long" in FAULT else 0)
+    for depth in range(max(0, max_depth) + 1):
+        o, d, w, sample, comp, nid = wave
         if len(o) == 0:
             break
         t, shape, n = scene.intersect(o, d)
+        t = stored(t)
         miss = shape < 0
         np.add.at(radiance, (comp[miss], sample[miss]), w[miss] * background)
+        if rec is not None:
+            for j in np.nonzero(miss)[0]:
+                rec.set(nid[j], status="missed", local=background)
         hit = ~miss
         o, d, w, sample, t, shape, n, comp = o[hit], d[hit], w[hit], sample[hit], t[hit], shape[hit], n[hit], comp[hit]
-        p = o + d * t[:, None]
+        nid = nid[hit]
+        p = stored(o + d * t[:, None])
         cos_d = dot(d, n)
         front = cos_d < 0
         nf = np.where(front[:, None], n, -n)  # faces the incoming ray
         kind = np.array([scene.materials[scene.shapes[x]["material"]]["type"] for x in shape], dtype=object)
         diffuse = (kind == "diffuse") | (kind == "checker")
+        if rec is not None:
+            for j in range(len(o)):
+                rec.set(nid[j], shape=int(shape[j]), t=float(t[j]), point=p[j], normal=n[j], cos=float(abs(cos_d[j])),
+                        entering=bool(front[j]), status="diffuse" if diffuse[j] else
+                        ("depth_limit" if depth >= max_depth else "specular"))
         if diffuse.any():
-            Ld = direct_light(scene, p[diffuse], nf[diffuse], albedo_at(scene, shape[diffuse], p[diffuse]),
-                              w[diffuse], data["lights"], ambient)
+            alb = albedo_at(scene, shape[diffuse], p[diffuse])
+            Ld = direct_light(scene, p[diffuse], nf[diffuse], alb, w[diffuse], data["lights"], ambient, rec,
+                              nid[diffuse])
             np.add.at(radiance, (comp[diffuse], sample[diffuse]), Ld)
-        if depth == st["max_depth"]:
+        if depth >= max_depth:
             break  # a mirror or glass hit at the depth limit is black
-        eps = (EPS * np.maximum(1.0, np.abs(p).max(1)))[:, None]
         spec = ~diffuse
         p, d, nf, w, sample, shape, front = p[spec], d[spec], nf[spec], w[spec], sample[spec], shape[spec], front[spec]
-        comp = comp[spec]
+        comp, nid = comp[spec], nid[spec]
         kind = kind[spec]
         refl_d = normalize(d - 2 * dot(d, nf)[:, None] * nf)
         if "reflect_off_axis" in FAULT:  # the mirror direction tilted by about 3 degrees
@@ -300,7 +438,8 @@ def render(data, spp, pattern, seed):
         mirror = kind == "mirror"
         for x in np.unique(shape[mirror]):
             sel = mirror & (shape == x)
-            refl_w[sel] *= scene.materials[scene.shapes[x]["material"]]["reflectance"]
+            if "mirror_no_reflectance" not in FAULT:
+                refl_w[sel] *= scene.materials[scene.shapes[x]["material"]]["reflectance"]
         glass = kind == "glass"
         ior_in = np.array([scene.materials[scene.shapes[x]["material"]].get("ior_inside", 1.0) for x in shape])
         ior_out = np.array([scene.materials[scene.shapes[x]["material"]].get("ior_outside", 1.0) for x in shape])
@@ -308,30 +447,63 @@ def render(data, spp, pattern, seed):
         eta = n1 / n2 if "eta_inverted" not in FAULT else n2 / n1
         cos_i = np.minimum(1.0, np.abs(dot(d, nf)))
         sin2_t = eta * eta * (1 - cos_i * cos_i)
-        tir = sin2_t >= 1
+        tir = sin2_t > 1 if OPT.tir_strict else sin2_t >= 1
         cos_t = np.sqrt(np.maximum(0.0, 1 - sin2_t))
         rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t)
         rp = (n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t)
-        F = np.where(tir, 1.0, 0.5 * (rs * rs + rp * rp) if "fresnel_constant" not in FAULT else 0.1)
+        F = 0.5 * (rs * rs + rp * rp)
+        if "fresnel_constant" in FAULT:
+            F = np.full(len(F), 0.1)
+        elif "fresnel_rs_only" in FAULT:  # the s-polarised term alone
+            F = rs * rs
+        elif "fresnel_schlick" in FAULT:  # Schlick's approximation, not the exact Fresnel equations
+            r0 = ((n1 - n2) / (n1 + n2)) ** 2
+            c = np.where(n1 > n2, cos_t, cos_i)
+            F = r0 + (1 - r0) * (1 - c) ** 5
+        F = np.where(tir, 0.0 if "tir_dropped" in FAULT else 0.5 if "tir_half" in FAULT else 1.0, F)
         refl_w[glass] *= F[glass, None]
         refr = glass & ~tir
         refr_d = normalize(eta[:, None] * d + (eta * cos_i - cos_t)[:, None] * nf)
-        refr_w = w * ((1 - F) * eta * eta)[:, None]
-        # Whitted's adaptive tree depth (SPEC.md): a branch lighter than MIN_WEIGHT is not traced. (The
+        if "refract_no_bend" in FAULT:  # the refracted ray goes straight on
+            refr_d = d.copy()
+        refr_w = w * ((1 - F) * (1.0 if "no_eta2" in FAULT else eta * eta))[:, None]
+        # Whitted's adaptive tree depth (SPEC.md): a branch lighter than min_weight is not traced. (The
         # per-sample budget of 65,536 specular rays is never reached by the canonical scenes; this tracer
         # does not count it.)
-        refl = refl_w.max(1) >= MIN_WEIGHT
-        refr = refr & (refr_w.max(1) >= MIN_WEIGHT)
-        spec_eps = eps[spec]
+        refl = refl_w.max(1) >= OPT.min_weight
+        refr = refr & (refr_w.max(1) >= OPT.min_weight)
         comp_r = comp if depth > 0 else np.full(len(comp), 1)
         comp_t = comp if depth > 0 else np.full(len(comp), 2)
-        wave = (np.concatenate([(p + nf * spec_eps)[refl], (p - nf * spec_eps)[refr]]),
-                np.concatenate([refl_d[refl], refr_d[refr]]),
+        o_r, o_t = leave(p[refl], nf[refl], refl_d[refl]), leave(p[refr], -nf[refr], refr_d[refr])
+        nid_r, nid_t = np.zeros(int(refl.sum()), int), np.zeros(int(refr.sum()), int)
+        if rec is not None:
+            for j in range(len(p)):
+                lost_r = None if refl[j] else "below_min_weight"
+                lost_t = ("not_applicable" if not glass[j] else "total_internal_reflection" if tir[j] else
+                          None if refr[j] else "below_min_weight")
+                rec.set(nid[j], no_reflect=lost_r, no_refract=lost_t,
+                        **({"F": float(F[j]), "eta": float(eta[j])} if glass[j] else {}))
+            for out_ids, sel, origin, dirs, weights, kind_name in (
+                    (nid_r, refl, o_r, refl_d, refl_w, "reflected"), (nid_t, refr, o_t, refr_d, refr_w, "refracted")):
+                for m, j in enumerate(np.nonzero(sel)[0]):
+                    out_ids[m] = rec.add(kind_name, nid[j], depth + 1, origin[m], dirs[j], weights[j],
+                                         weights[j] / np.where(w[j] == 0, 1, w[j]))
+        wave = (np.concatenate([o_r, o_t]),
+                stored(np.concatenate([refl_d[refl], refr_d[refr]])),
                 np.concatenate([refl_w[refl], refr_w[refr]]),
                 np.concatenate([sample[refl], sample[refr]]),
-                np.concatenate([comp_r[refl], comp_t[refr]]))
-    comps = radiance.reshape(3, H, W, spp, 3).mean(axis=3).astype(np.float32)
-    image = radiance.sum(0).reshape(H, W, spp, 3).mean(axis=2).astype(np.float32)
+                np.concatenate([comp_r[refl], comp_t[refr]]),
+                np.concatenate([nid_r, nid_t]))
+    if rec is not None:
+        return None, None
+    comps = radiance.reshape(3, H, W, spp, 3).mean(axis=3)
+    image = radiance.sum(0).reshape(H, W, spp, 3).mean(axis=2)
+    if "srgb_output" in FAULT:  # written for a screen, not as linear radiance
+        enc = lambda x: np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.clip(x, 0, None) ** (1 / 2.4) - 0.055)
+        image, comps = enc(image), enc(comps)
+    if "bgr_channels" in FAULT:
+        image, comps = image[..., ::-1], comps[..., ::-1]
+    comps, image = comps.astype(np.float32), image.astype(np.float32)
     return image, dict(zip(("direct", "reflection", "refraction"), comps))
 
 
@@ -354,13 +526,48 @@ def main(argv=None) -> int:
     ap.add_argument("--pattern", choices=("centers", "jittered"), default=None)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-components", action="store_true", help="write the RGB image only")
+    g = ap.add_argument_group("choices a correct tracer may make either way (all pass the gate)")
+    g.add_argument("--offset", type=float, default=Choices.offset, help="ray-start offset (default 1e-4)")
+    g.add_argument("--offset-rule", choices=("relative", "fixed"), default="relative",
+                   help="relative: the offset times max(1, |p|); fixed: the offset itself")
+    g.add_argument("--offset-along", choices=("normal", "ray"), default="normal",
+                   help="move the start along the surface normal, or along the ray (a t_min)")
+    g.add_argument("--shadow-end", choices=("light", "short"), default="light",
+                   help="shadow rays end at the light, or the offset before it")
+    g.add_argument("--min-weight", type=float, default=Choices.min_weight,
+                   help="weight below which a reflected or refracted ray is not traced; 0: no cutoff")
+    g.add_argument("--float32", action="store_true", help="keep rays and hit points in float32")
+    g.add_argument("--ties", choices=("first", "last"), default="first",
+                   help="which of two shapes at the same distance is hit")
+    g.add_argument("--tir", choices=("geq", "strict"), default="geq",
+                   help="total internal reflection at sin^2 >= 1 (geq) or only > 1 (strict)")
+    t = ap.add_argument_group("one sample's ray tree (SPEC.md, \"Your own ray tree\"), instead of the image")
+    t.add_argument("--tree", metavar="FILE", help="write the ray tree of one camera sample to FILE (JSON); "
+                   "`out` is then not written")
+    t.add_argument("--pixel", type=int, nargs=2, metavar=("X", "Y"), help="the sample's pixel")
+    t.add_argument("--sample", type=int, default=0, help="the sample's index in its pixel (default 0)")
     ap.add_argument("--fault", action="append", choices=FAULTS, default=[], help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if not (0 < args.offset < 1) or not (0 <= args.min_weight < 1):
+        ap.error("--offset must be in (0, 1) and --min-weight in [0, 1)")
+    OPT.offset, OPT.relative, OPT.along = args.offset, args.offset_rule == "relative", args.offset_along
+    OPT.shadow_short, OPT.min_weight, OPT.float32 = args.shadow_end == "short", args.min_weight, args.float32
+    OPT.ties_last, OPT.tir_strict = args.ties == "last", args.tir == "strict"
     FAULT.update(args.fault)
     with open(args.scene) as fh:
         data = json.load(fh)
     spp = args.spp or data["render"]["spp"]
-    image, components = render(data, spp, args.pattern or data["render"]["pattern"], args.seed)
+    pattern = args.pattern or data["render"]["pattern"]
+    if args.tree:
+        W, H = data["camera"]["width"], data["camera"]["height"]
+        if args.pixel is None or not (0 <= args.pixel[0] < W and 0 <= args.pixel[1] < H) or not 0 <= args.sample < spp:
+            ap.error(f"--tree needs --pixel X Y inside the {W} x {H} image and --sample from 0 to {spp - 1}")
+        rec = Recorder()
+        render(data, spp, pattern, args.seed, rec=rec, pick=(args.pixel[0], args.pixel[1], args.sample))
+        with open(args.tree, "w") as fh:
+            json.dump(rec.tree(rec.point), fh)
+        return 0
+    image, components = render(data, spp, pattern, args.seed)
     write_exr(args.out, image, None if args.no_components else components)
     return 0
 

@@ -2,7 +2,7 @@
 
 An external tracer that traces 4 x 4 centres needs a reference traced at those very points, with its own
 conditioning mask; the store holds each scene's own spp only. Mitsuba's llvm variant makes one in about a
-second (eleven renders with the conditioning). A cache entry is a folder named by everything it depends on
+second or two (twenty renders with the conditioning). A cache entry is a folder named by everything it depends on
 (scene digest, spp, integrator, translator and conditioning versions, Mitsuba's variant), written in a
 private temporary folder and renamed into place in one step, so that parallel workers (pytest-xdist) and
 interrupted runs never see half an entry: the first rename wins and the others are discarded.
@@ -18,9 +18,7 @@ from pathlib import Path
 from scenes import Scene
 from scenes.images import ImageError
 
-from . import integrator, store
-
-CONDITIONING_VERSION = 3  # bump when reference/conditioning.py changes what it marks
+from . import conditioning, integrator, store
 
 
 def cache_root() -> Path:
@@ -30,7 +28,7 @@ def cache_root() -> Path:
 def _entry(scene: Scene, spp: int) -> Path:
     from .variant import choose
     tag = (f"{scene.digest[:16]}-c{spp}-i{integrator.VERSION}-t{store.TRANSLATOR_VERSION}"
-           f"-k{CONDITIONING_VERSION}-{choose().variant}")
+           f"-k{conditioning.VERSION}-{choose().variant}")
     return cache_root() / store.scene_key(scene.path) / tag
 
 

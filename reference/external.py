@@ -32,6 +32,8 @@ import numpy as np
 
 PATTERNS = ("centers", "jittered")
 PLACEHOLDERS = ("scene", "scene_json", "out", "spp", "seed", "pattern", "width", "height")
+# A second command may write one camera sample's ray tree (SPEC.md, "Your own ray tree") as JSON to {tree}.
+TREE_PLACEHOLDERS = ("scene", "scene_json", "tree", "x", "y", "sample", "spp", "seed", "pattern", "width", "height")
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 PNG_MAGIC = b"\x89PNG"
 DEFAULT_TIMEOUT = 600.0
@@ -53,6 +55,7 @@ class Tracer:
     label: str = "external"
     spp: int | None = None  # None: the scene's own spp (centers) or gate.toml's (jittered)
     timeout: float = DEFAULT_TIMEOUT
+    tree_command: str | None = None  # writes one sample's ray tree to {tree}: explain compares it node by node
 
     def __post_init__(self):
         if self.pattern is not None and self.pattern not in PATTERNS:
@@ -72,6 +75,8 @@ class Tracer:
             raise UsageError(f"--spp: the centers pattern needs a perfect square (got {self.spp})")
         if not self.timeout > 0:
             raise UsageError(f"--tracer-timeout: must be positive (got {self.timeout})")
+        if self.tree_command is not None:
+            check_tree_command(self.tree_command)
 
     @property
     def effective_pattern(self) -> str:
@@ -103,8 +108,6 @@ class Tracer:
     def run(self, scene, folder: Path, *, spp: int, seed: int = 0) -> tuple[np.ndarray, dict | None, float]:
         """Runs the command; returns the validated image, its components (None when it wrote none) and the
         seconds taken."""
-        import time
-
         from scenes.export import write_json
         folder.mkdir(parents=True, exist_ok=True)
         out = folder / f"{self.label}.exr"
@@ -116,6 +119,12 @@ class Tracer:
         cmd = self.command.format(scene=q(Path(scene.path).resolve()), scene_json=q(scene_json), out=q(out), spp=spp,
                                   seed=seed, pattern=self.effective_pattern, width=scene.camera.width,
                                   height=scene.camera.height)
+        seconds = self._call(cmd)
+        return read_image(out, scene), read_components(out, scene), seconds
+
+    def _call(self, cmd: str) -> float:
+        """Runs one command under the timeout (its whole process group killed past it); the seconds taken."""
+        import time
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, shell=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 errors="replace", start_new_session=True, stdin=subprocess.DEVNULL)
@@ -130,7 +139,52 @@ class Tracer:
             tail = " | ".join(line for line in err.strip().splitlines()[-3:]) or "no stderr"
             what = "not found" if proc.returncode == 127 else f"exited {proc.returncode}"
             raise TracerError(f"command {what}: {tail[-400:]}")
-        return read_image(out, scene), read_components(out, scene), seconds
+        return seconds
+
+    def tree(self, scene, folder: Path, *, x: int, y: int, sample: int, spp: int, seed: int = 0) -> dict:
+        """Runs the tree command for one camera sample; returns its checked tree (reference.usertree). Its
+        raster point, when the tree gives none, is the pattern's (the centres; a jittered tracer must say)."""
+        from scenes.export import write_json
+
+        from . import usertree
+        if self.tree_command is None:
+            raise UsageError("no --tree-cmd was given")
+        folder.mkdir(parents=True, exist_ok=True)
+        out = folder / f"tree-x{x}-y{y}-s{sample}.json"
+        if out.exists():
+            out.unlink()
+        scene_json = folder / "scene.json"
+        if not scene_json.exists():
+            write_json(scene, scene_json)
+        q = lambda p: shlex.quote(str(p))  # noqa: E731
+        cmd = self.tree_command.format(scene=q(Path(scene.path).resolve()), scene_json=q(scene_json), tree=q(out),
+                                       x=x, y=y, sample=sample, spp=spp, seed=seed, pattern=self.effective_pattern,
+                                       width=scene.camera.width, height=scene.camera.height)
+        self._call(cmd)
+        try:
+            t = usertree.read(out, scene)
+        except usertree.TreeError as exc:
+            raise TracerError(str(exc).replace(str(out), out.name)) from None
+        if t["point"] is None:
+            if self.effective_pattern != "centers":
+                raise TracerError(f"{out.name}: point: a jittered tracer's tree must give its raster point")
+            t["point"] = usertree.sample_point(scene, x, y, sample, spp)
+        return t
+
+
+def check_tree_command(command: str) -> None:
+    """A --tree-cmd that can work: known placeholders, and {tree}, {x}, {y}, {sample} and the scene."""
+    fields = {f for _, f, _, _ in string.Formatter().parse(command) if f is not None}
+    unknown = sorted(fields - set(TREE_PLACEHOLDERS))
+    if unknown:
+        raise UsageError(f"--tree-cmd: unknown placeholder {{{unknown[0]}}} (known: "
+                         + ", ".join("{" + p + "}" for p in TREE_PLACEHOLDERS) + ")")
+    missing = [p for p in ("tree", "x", "y", "sample") if p not in fields]
+    if missing:
+        raise UsageError(f"--tree-cmd: the command must contain {{{missing[0]}}} ({{tree}} is the JSON file it "
+                         "writes, {x} {y} the pixel, {sample} the sample's index)")
+    if "scene" not in fields and "scene_json" not in fields:
+        raise UsageError("--tree-cmd: the command must contain {scene} or {scene_json}")
 
 
 def read_image(path: Path, scene) -> np.ndarray:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import evidence as E
 from . import metrics as M
 from . import regions as R
 from . import stats as S
@@ -109,8 +110,17 @@ class Verdict:
         pool = [c for c in self.failures if c.component] or self.failures or self.checks
         return max(pool, key=margin) if pool else None
 
+    def diagnosis(self):
+        """The step of the lecture most likely wrong (reference/diagnosis.py)."""
+        from .diagnosis import diagnose_verdict
+        return diagnose_verdict(self.to_dict())
+
     def message(self) -> str:
         lines = [f"{self.scene} ({self.mode}): {'passed' if self.passed else 'FAILED'}"]
+        if not self.passed:
+            d = self.diagnosis()
+            lines[0] += f": {d.headline}"
+            lines += [f"  {e}" for e in d.evidence]
         wrong = sorted({c.component for c in self.failures if c.component})
         if wrong:
             lines.append(f"  light that is wrong: {', '.join(wrong)} component{'s' if len(wrong) > 1 else ''}")
@@ -210,23 +220,30 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         cond = reference.conditioning
         ill = cond.ill
         tol = t["atol"] + t["rtol"] * np.abs(ref_img)
-        bad = (np.abs(img.astype(np.float64) - ref_img) > tol).any(axis=-1)
+        differs = (np.abs(img.astype(np.float64) - ref_img) > tol).any(axis=-1)
+        # A pixel mismatches when its value lies outside the range that the reference took under the
+        # choices a correct tracer may make (reference/conditioning.py), beyond the tolerance: a value one
+        # of them gives, computed in another precision, is fine.
+        bad = cond.outside("image", img, ref_img, t["atol"], t["rtol"])
         well_bad = bad & ~ill
+        ill_bad = bad & ill
         n_px = bad.size
         summary.update(mismatched_pixels=int(bad.sum()), mismatched_fraction=float(bad.mean()),
                        mismatched_well_conditioned=int(well_bad.sum()),
-                       mismatched_ill_conditioned=int((bad & ill).sum()),
+                       mismatched_ill_conditioned=int(ill_bad.sum()),
+                       differing_pixels=int(differs.sum()), differing_ill_conditioned=int((differs & ill).sum()),
                        ill_conditioned_pixels=int(ill.sum()), ill_conditioned_fraction=float(ill.mean()),
-                       ill_conditioned_by_cause={c: int(getattr(cond, c).sum()) for c in ("offset", "edge")},
+                       ill_conditioned_by_cause={c: int(getattr(cond, c).sum()) for c in ("offset", "edge", "cutoff")},
                        mismatched_on_edges=int((bad & edges).sum()))
-        # Well-conditioned pixels must agree; the ill-conditioned ones (reference.conditioning) are counted
-        # and bounded, and so is the mask itself.
+        # Well-conditioned pixels must agree; the ill-conditioned ones (reference.conditioning) that do not
+        # (a tracer's samples may follow different choices, a mix no single render shows) are counted and
+        # bounded. The mask's own size is a property of
+        # the reference, not of the tracer: it is reported here and held to its cap where references are
+        # made (tests/test_reference.py), never failed against a tracer.
         frac = float(well_bad.sum() / n_px)
         checks.append(Check("image", "mismatch_fraction", frac, t["max_mismatch_fraction"], "<=",
                             frac <= t["max_mismatch_fraction"]))
-        checks.append(Check("image", "ill_conditioned_fraction", float(ill.mean()), t["max_ill_conditioned_fraction"],
-                            "<=", float(ill.mean()) <= t["max_ill_conditioned_fraction"]))
-        ill_frac = float((bad & ill).sum() / n_px)
+        ill_frac = float(ill_bad.sum() / n_px)
         checks.append(Check("image", "ill_conditioned_mismatch_fraction", ill_frac,
                             t["max_ill_conditioned_mismatch_fraction"], "<=",
                             ill_frac <= t["max_ill_conditioned_mismatch_fraction"]))
@@ -245,11 +262,22 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         else:  # z-test: assume the candidate's noise is the reference's per-sample noise at its spp
             cand_var = floor_var
             pt = S.pixel_test(img, None, candidate.spp, ref_img, floor_var + ref_var, n_ref, alpha=t["alpha"])
-        summary.update(test=pt.test, alpha_pixel=pt.alpha_pixel, pass_fraction=pt.pass_fraction(),
-                       failed_pixels=int((~pt.passed).sum()))
-        checks.append(Check("image", "pass_fraction", pt.pass_fraction(), t["min_pass_fraction"], ">=",
-                            bool(pt.pass_fraction() >= t["min_pass_fraction"])))
-        fail_map = ~pt.passed
+        # The pixels the exact reference marks ill-conditioned depend on a choice a correct tracer may make
+        # (reference/conditioning.py): their expected value does too (glass_prism with a t_min of 1e-4 along
+        # the ray: the refracted light's mean moves by more than 1024 samples' noise). They are left out of
+        # the pass fractions and bias tests, as exact mode leaves them out of its agreement.
+        ill = reference.conditioning.ill if reference.conditioning is not None else np.zeros(img.shape[:2], bool)
+        gated_px = ~ill
+        # A region's mean may move by as much as those choices move its pixels at the exact centres, on
+        # average (glass_prism with a fixed 1e-3 offset: the refracted light's mean by -1.0e-4, where the
+        # choices move it by 4.8e-4 on average): the bias test asks only about the excess.
+        reach = {p: np.maximum(-reference.conditioning.below[p], reference.conditioning.above[p]).mean(-1)
+                 for p in reference.conditioning.below} if reference.conditioning is not None else {}
+        summary.update(test=pt.test, alpha_pixel=pt.alpha_pixel, pass_fraction=pt.pass_fraction(gated_px),
+                       failed_pixels=int((~pt.passed & gated_px).sum()), ill_conditioned_pixels=int(ill.sum()))
+        checks.append(Check("image", "pass_fraction", pt.pass_fraction(gated_px), t["min_pass_fraction"], ">=",
+                            bool(pt.pass_fraction(gated_px) >= t["min_pass_fraction"])))
+        fail_map = ~pt.passed & gated_px
         gated = [n for n in masks if n not in ("image", "edges") and masks[n].any()]
         bias_alpha = S.sidak(t["bias_alpha"], len(gated) + 1)
 
@@ -280,19 +308,23 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
             checks.append(Check(name, "relative_mse", rel, lim("region_relative_mse"), "<=",
                                 rel <= lim("region_relative_mse")))
         else:
-            pf = pt.pass_fraction(m)
+            pf = pt.pass_fraction(m & gated_px) if (m & gated_px).any() else 1.0
             entry["metrics"]["pass_fraction"] = pf
-            b = S.region_bias(img, cand_var, ref_img, ref_var, m)
+            b = S.region_bias(img, cand_var, ref_img, ref_var, m,
+                              float(reach["image"][m].mean()) if "image" in reach else 0.0)
             entry["metrics"].update(bias=b.mean_difference, bias_z=b.z, bias_p=b.p)
-            if name != "image" and n >= t["min_region_pixels"]:
+            if name != "image" and int((m & gated_px).sum()) >= t["min_region_pixels"]:
                 checks.append(Check(name, "pass_fraction", pf, lim("min_pass_fraction"), ">=",
                                     pf >= lim("min_pass_fraction")))
             checks.append(Check(name, "bias_p", b.p, bias_alpha, ">=", b.p >= bias_alpha))
 
     comp_fail: dict = {}
-    components = _component_checks(scene, candidate, reference, mode, t, checks, summary,
-                                   ill if mode == "exact" else None, n_gated=None if mode == "exact" else len(gated) + 1,
+    components = _component_checks(scene, candidate, reference, mode, t, checks, summary, ill, n_gated=None if mode == "exact" else len(gated) + 1,
                                    fail_maps=comp_fail)
+    # How it fails (reference/evidence.py): what the diagnosis reasons over.
+    summary["evidence"] = E.gather(scene, img, ref_img, masks, bad if mode == "exact" else fail_map, reference.aovs,
+                                   candidate.components, _reference_components(reference, mode), comp_fail)
+    summary["scene"] = scene_features(scene)
     # For each failing check, the pixels that fail it worst (largest error first): what explain is run on.
     err = np.abs(img.astype(np.float64) - ref_img).max(-1)
     worst_pixels: dict[str, list] = {}
@@ -329,6 +361,14 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
                                             bad if mode == "exact" else None)
         verdict.artifacts.update(write_component_artifacts(Path(artifacts_dir), candidate, reference, mode))
     return verdict
+
+
+def scene_features(scene) -> dict:
+    """What a scene contains, for reasoning over which scenes fail (reference/diagnosis.py)."""
+    kinds = {scene.material_of(s).kind for s in scene.shapes}
+    return {"shapes": sorted({s.kind for s in scene.shapes}), "materials": sorted(kinds),
+            "ambient": bool(max(scene.render.ambient) > 0), "max_depth": scene.render.max_depth,
+            "lights": sorted({l.kind for l in scene.lights}), "n_lights": len(scene.lights)}
 
 
 WORST_PIXELS = 4  # per failing check: the handful the report explains
@@ -388,6 +428,7 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
             continue
         # A component is measured where it has light (on either side): elsewhere it is black on both.
         support = (ref > 0).any(-1) | (cand > 0).any(-1)
+        gated_support = support & ~ill if mode == "statistical" else support  # as for the image
         metrics = {m: M.ALL[m](ref, cand, mask=support) for m in COMPONENT_METRICS}
         metrics["pixels"] = int(support.sum())
         region = component_region(c)
@@ -397,7 +438,7 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
             # component's own value a pixel on the edge of the image's tolerance would fail here and not
             # there (glass_sphere (125, 48) at 16 centres: refraction off by 1.18e-4, 1.17e-4 allowed by its own
             # value, 1.26e-4 by its pixel's; the conditioning probes move it by 1.17e-4).
-            bad = (np.abs(cand.astype(np.float64) - ref) > t["atol"] + t["rtol"] * np.abs(reference.exact)).any(-1)
+            bad = reference.conditioning.outside(c, cand, ref, t["atol"], t["rtol"], scale=reference.exact)
             well_bad = bad & ~ill
             inner = support & ~ill
             frac = float(well_bad[inner].mean()) if inner.any() else 0.0
@@ -421,11 +462,14 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
                 cand_var = floor_var
                 pt = S.pixel_test(cand, None, candidate.spp, ref, floor_var + ref_var, reference.converged_spp,
                                   alpha=t["alpha"])
-            fail_maps[c] = (~pt.passed, err)
-            b = S.region_bias(cand, cand_var, ref, ref_var, support)
-            pf = pt.pass_fraction(support)
+            fail_maps[c] = (~pt.passed & gated_support, err)
+            cond = reference.conditioning
+            allow = float(np.maximum(-cond.below[c], cond.above[c]).mean(-1)[support].mean()) \
+                if cond is not None and c in cond.below else 0.0
+            b = S.region_bias(cand, cand_var, ref, ref_var, support, allow)
+            pf = pt.pass_fraction(gated_support) if gated_support.any() else 1.0
             metrics.update(pass_fraction=pf, bias=b.mean_difference, bias_z=b.z, bias_p=b.p)
-            if support.sum() >= t["min_region_pixels"]:
+            if gated_support.sum() >= t["min_region_pixels"]:
                 checks.append(Check(region, "pass_fraction", pf, t["min_pass_fraction"], ">=",
                                     bool(pf >= t["min_pass_fraction"])))
             checks.append(Check(region, "bias_p", b.p, alpha_bias, ">=", b.p >= alpha_bias))
@@ -504,8 +548,8 @@ def write_artifacts(folder: Path, img, ref, fail_map, flip_map, masks, cond=None
         put(f"mask_{name}_png", f"mask_{name}.png", write_png, (m * 255).astype(np.uint8))
     if cond is not None:
         layer = (srgb_encode(ref).mean(-1, keepdims=True) * 0.25).astype(np.uint8).repeat(3, -1)
-        for key, m in (("offset", cond.offset & ~cond.edge), ("edge", cond.edge & ~cond.offset),
-                       ("both", cond.offset & cond.edge)):
+        cause = cond.offset | cond.cutoff  # the cutoff's few pixels are drawn as offset-sensitive ones
+        for key, m in (("offset", cause & ~cond.edge), ("edge", cond.edge & ~cause), ("both", cause & cond.edge)):
             c = np.array(ILL_COLOURS[key], np.float64)
             layer[m & ~mismatch] = (c * 0.45).astype(np.uint8)
             layer[m & mismatch] = c.astype(np.uint8)

@@ -28,10 +28,16 @@ VERSION = 3  # bump when the integrator's output changes: stored references reco
 
 # Mitsuba's ray-start rule (mitsuba/core/math.h and render/interaction.h, 3.9.1): a secondary ray starts
 # (1 + max_i |p_i|) * RAY_EPSILON along the geometric normal, on the side it leaves by, and a shadow ray
-# stops short of its light by a relative SHADOW_EPSILON. ``offset_scale`` scales both: the conditioning
-# renders (reference/conditioning.py) use it to find the pixels whose value depends on that choice.
+# stops short of its light by a relative SHADOW_EPSILON. The conditioning renders (reference/conditioning.py)
+# replace it by other rules a correct tracer may follow (RULES), to find the pixels whose value depends on
+# that choice:
+# - ("mitsuba", k): Mitsuba's rule with both epsilons scaled by k;
+# - ("normal", e): a fixed distance e along the normal, shadow rays not shortened;
+# - ("ray", e): the ray starts e along its own direction (a t_min of e), shadow rays stop e short.
 RAY_EPSILON = 2.0 ** -24 * 1500
 SHADOW_EPSILON = 10 * RAY_EPSILON
+RULES = ("mitsuba", "normal", "ray")
+MITSUBA_START = ("mitsuba", 1.0)
 # The ray tree's bounds, the tracer's own (tracer/src/geometry.h, SPEC.md): a reflected or refracted ray
 # whose weight (largest channel) is below MIN_WEIGHT is not traced, and a camera sample spawns at most
 # MAX_SPECULAR_RAYS of them, counted in pre-order, reflection first.
@@ -80,11 +86,12 @@ def _define(mi, dr):
             self.n_lights = 0
             self.stack_size = 0
             self.shapes = []
-            self.offset_scale = 1.0
+            self.ray_start = MITSUBA_START
+            self.min_weight = MIN_WEIGHT
             self.shape_eta = []
 
-        def configure(self, *, max_depth, background, ambient, n_lights, has_glass, shapes, offset_scale=1.0,
-                      shape_eta=()):
+        def configure(self, *, max_depth, background, ambient, n_lights, has_glass, shapes,
+                      ray_start=MITSUBA_START, min_weight=MIN_WEIGHT, shape_eta=()):
             self.max_depth = int(max_depth)
             self.background = mi.ScalarColor3f(*background)
             self.ambient = mi.ScalarColor3f(*ambient)
@@ -92,7 +99,11 @@ def _define(mi, dr):
             # Depth-first over a binary tree: at most one pending refraction per level.
             self.stack_size = self.max_depth if has_glass else 0
             self.shapes = list(shapes)
-            self.offset_scale = float(offset_scale)
+            rule, size = ray_start
+            if rule not in RULES or not size > 0:
+                raise ValueError(f"ray_start must be (one of {RULES}, a positive size), not {ray_start!r}")
+            self.ray_start = (rule, float(size))
+            self.min_weight = float(min_weight)
             self.shape_eta = list(shape_eta)
             return self
 
@@ -105,25 +116,38 @@ def _define(mi, dr):
 
         # ---- shared pieces ------------------------------------------------------------------------
         def _offset_p(self, si, d):
-            a = dr.abs(si.p)
-            mag = (1.0 + dr.maximum(dr.maximum(a.x, a.y), a.z)) * (RAY_EPSILON * self.offset_scale)
+            rule, size = self.ray_start
+            if rule == "ray":
+                return dr.fma(d, size, si.p)
+            if rule == "mitsuba":
+                a = dr.abs(si.p)
+                mag = (1.0 + dr.maximum(dr.maximum(a.x, a.y), a.z)) * (RAY_EPSILON * size)
+            else:
+                mag = mi.Float(size)
             return dr.fma(dr.mulsign(mag, dr.dot(si.n, d)), si.n, si.p)
 
         def _spawn(self, si, d):
-            """``si.spawn_ray`` with the start offset scaled by ``offset_scale`` (Mitsuba's own at 1)."""
-            if self.offset_scale == 1.0:
+            """``si.spawn_ray`` under the ray-start rule (Mitsuba's own: the same ray)."""
+            if self.ray_start == MITSUBA_START:
                 return si.spawn_ray(d)
             return mi.Ray3f(self._offset_p(si, d), d)
 
         def _spawn_to(self, si, target):
-            """``si.spawn_ray_to`` with both of its epsilons scaled by ``offset_scale``."""
-            if self.offset_scale == 1.0:
+            """``si.spawn_ray_to`` under the ray-start rule."""
+            if self.ray_start == MITSUBA_START:
                 return si.spawn_ray_to(target)
+            rule, size = self.ray_start
+            if rule == "ray":
+                to = target - si.p
+                dist = dr.norm(to)
+                d = to / dist
+                return mi.Ray3f(mi.Ray3f(dr.fma(d, size, si.p), d), dr.maximum(dist - 2.0 * size, 0.0))
             o = self._offset_p(si, target - si.p)
             d = target - o
             dist = dr.norm(d)
+            short = SHADOW_EPSILON * size if rule == "mitsuba" else 0.0
             # (ray, maxt): Ray3f(o, d, x) would take x for the time, not the distance
-            return mi.Ray3f(mi.Ray3f(o, d / dist), dist * (1.0 - SHADOW_EPSILON * self.offset_scale))
+            return mi.Ray3f(mi.Ray3f(o, d / dist), dist * (1.0 - short))
 
         def _shape_index(self, si, active):
             idx = mi.Float(0.0)
@@ -218,9 +242,9 @@ def _define(mi, dr):
 
                 # The tree's bounds (MIN_WEIGHT, MAX_SPECULAR_RAYS), in the tracer's order: reflection first.
                 w_next = dr.select(mirror, w_m, w_r)
-                cont = spec & (dr.max(thr * w_next) >= MIN_WEIGHT) & (spent < MAX_SPECULAR_RAYS)
+                cont = spec & (dr.max(thr * w_next) >= self.min_weight) & (spent < MAX_SPECULAR_RAYS)
                 spent = dr.select(cont, spent + 1, spent)
-                push = is_glass & (dr.max(thr * w_t) >= MIN_WEIGHT) & (spent < MAX_SPECULAR_RAYS)
+                push = is_glass & (dr.max(thr * w_t) >= self.min_weight) & (spent < MAX_SPECULAR_RAYS)
                 spent = dr.select(push, spent + 1, spent)
                 if D > 0:
                     rt = self._spawn(si, si.to_world(bs_t.wo))
@@ -308,7 +332,7 @@ def _define(mi, dr):
                     ctx.component = comp
                 bs, w = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), True)
                 skip = ("total_internal_reflection" if comp == 1 else "not_applicable") if bs.pdf <= 0 or \
-                    dr.max(w) <= 0 else ("below_min_weight" if dr.max(thr * w) < MIN_WEIGHT else
+                    dr.max(w) <= 0 else ("below_min_weight" if dr.max(thr * w) < self.min_weight else
                                          ("budget" if info["spent"] >= MAX_SPECULAR_RAYS else None))
                 if node is not None:
                     node["no_refract" if comp == 1 else "no_reflect"] = skip
@@ -362,7 +386,7 @@ def _define(mi, dr):
     return Whitted
 
 
-def make(scene, mi_scene, offset_scale: float = 1.0):
+def make(scene, mi_scene, ray_start=MITSUBA_START, min_weight: float = MIN_WEIGHT):
     """A configured Whitted integrator for ``scene`` (a scenes.Scene) and its loaded Mitsuba scene."""
     mi = mitsuba()
     import drjit as dr
@@ -374,5 +398,5 @@ def make(scene, mi_scene, offset_scale: float = 1.0):
     return _classes[variant]().configure(
         max_depth=scene.render.max_depth, background=scene.render.background, ambient=scene.render.ambient,
         n_lights=len(scene.lights), has_glass=any(m.kind == "glass" for m in scene.materials.values()),
-        shapes=shapes, offset_scale=offset_scale,
+        shapes=shapes, ray_start=ray_start, min_weight=min_weight,
         shape_eta=[m.ior_inside / m.ior_outside if m.kind == "glass" else 1.0 for m in map(scene.material_of, scene.shapes)])

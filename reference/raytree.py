@@ -14,13 +14,13 @@ from . import integrator, translate
 from .variant import scalar
 
 
-def ray_tree(scene: Scene, point: tuple[float, float], *, offset_scale: float = 1.0) -> dict:
+def ray_tree(scene: Scene, point: tuple[float, float], *, ray_start=integrator.MITSUBA_START) -> dict:
     """The reference's tree through raster point ``point`` = (px, py) in pixels (x right, y down), in the
-    format of ``tracer.ray_tree``: ``{"point", "value", "nodes"}``."""
-    return ray_trees(scene, [point], offset_scale=offset_scale)[0]
+    format of ``tracer.ray_tree``: ``{"point", "value", "nodes"}``. ``ray_start``: integrator.RULES."""
+    return ray_trees(scene, [point], ray_start=ray_start)[0]
 
 
-def ray_trees(scene: Scene, points, *, offset_scale: float = 1.0) -> list[dict]:
+def ray_trees(scene: Scene, points, *, ray_start=integrator.MITSUBA_START) -> list[dict]:
     """``ray_tree`` for several raster points, with the scene translated once."""
     w, h = scene.camera.width, scene.camera.height
     pts = [(float(px), float(py)) for px, py in points]
@@ -30,7 +30,7 @@ def ray_trees(scene: Scene, points, *, offset_scale: float = 1.0) -> list[dict]:
     out = []
     with scalar() as mi:
         mi_scene = translate.load(scene, pattern="centers", spp=1)
-        integ = integrator.make(scene, mi_scene, offset_scale=offset_scale)
+        integ = integrator.make(scene, mi_scene, ray_start=ray_start)
         sensor = mi_scene.sensors()[0]
         for px, py in pts:
             # As SamplingIntegrator::render forms it: the raster position times 1 / film size, in float32.
@@ -38,7 +38,7 @@ def ray_trees(scene: Scene, points, *, offset_scale: float = 1.0) -> list[dict]:
             ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
             L, nodes = integ.record(mi_scene, ray)
             out.append({"point": (px, py), "value": (float(L[0]), float(L[1]), float(L[2])), "nodes": nodes,
-                        "renderer": "reference", "variant": "scalar_rgb", "offset_scale": offset_scale})
+                        "renderer": "reference", "variant": "scalar_rgb", "ray_start": list(ray_start)})
     for tree in out:
         for n in tree["nodes"]:
             n.update(scene.describe_shape(n["shape"]))

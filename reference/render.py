@@ -28,14 +28,16 @@ class MiRender:
 
 
 def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None = None, seed: int = 0,
-                   offset_scale: float = 1.0, shift: tuple[float, float] = (0.0, 0.0)) -> MiRender:
-    """The Whitted-like integrator's image and AOVs. ``offset_scale`` scales Mitsuba's ray-start offsets
+                   ray_start=integrator.MITSUBA_START, min_weight: float = integrator.MIN_WEIGHT,
+                   shift: tuple[float, float] = (0.0, 0.0)) -> MiRender:
+    """The Whitted-like integrator's image and AOVs. ``ray_start`` replaces Mitsuba's ray-start rule
+    (integrator.RULES), ``min_weight`` the tree's weight cutoff (0: the tree is limited by max_depth alone),
     and ``shift`` moves every sample point by (dx, dy) pixels: perturbations for reference/conditioning.py."""
     mi = mitsuba()
     spp = spp or scene.render.spp
     pattern = pattern or scene.render.pattern
     mi_scene = translate.load(scene, pattern=pattern, spp=spp, seed=seed, shift=shift)
-    integ = integrator.make(scene, mi_scene, offset_scale=offset_scale)
+    integ = integrator.make(scene, mi_scene, ray_start=ray_start, min_weight=min_weight)
     t0 = time.perf_counter()
     out = np.array(mi.render(mi_scene, integrator=integ, spp=spp, seed=seed), dtype=np.float32)
     seconds = time.perf_counter() - t0

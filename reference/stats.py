@@ -85,9 +85,11 @@ class BiasTest:
     p: float
 
 
-def region_bias(test, test_var, ref, ref_var, mask) -> BiasTest:
+def region_bias(test, test_var, ref, ref_var, mask, allowance: float = 0.0) -> BiasTest:
     """Is the region's mean difference explained by noise? Pixels are independent, channels are not: a
-    pixel's channel-mean variance is bounded by the square of its mean channel standard deviation."""
+    pixel's channel-mean variance is bounded by the square of its mean channel standard deviation.
+    ``allowance``: a mean difference that needs no explaining (what a legitimate choice moves it by); only
+    the excess over it is tested."""
     d = (np.asarray(test, np.float64) - ref)[mask].mean(axis=-1)
     sd = np.sqrt(np.asarray(test_var, np.float64) + ref_var + variance_floor(test, ref))[mask].mean(axis=-1)
     n = d.size
@@ -95,5 +97,6 @@ def region_bias(test, test_var, ref, ref_var, mask) -> BiasTest:
         return BiasTest(float("nan"), float("nan"), float("nan"), 1.0)
     mean = float(d.mean())
     se = float(np.sqrt((sd ** 2).sum()) / n)
-    z = mean / se if se > 0 else (0.0 if mean == 0 else float("inf"))
+    excess = np.sign(mean) * max(0.0, abs(mean) - allowance)
+    z = excess / se if se > 0 else (0.0 if excess == 0 else float("inf"))
     return BiasTest(mean, se, float(z), float(2 * _st.norm.sf(abs(z))))

@@ -8,7 +8,8 @@
   by any sampler at least as good as independent sampling has a variance of at most var / N; stratified
   passes cannot give that number (stratification helps more as spp grows).
 - ``conditioning.exr``: the exact reference's ill-conditioned pixels (``reference.conditioning``): channels
-  ``offset`` and ``edge`` (0 or 1) and ``spread``; made and required together with ``exact.exr``.
+  ``offset``, ``edge`` and ``cutoff`` (0 or 1), ``spread``, and the layers ``lo`` and ``hi``; made and
+  required together with ``exact.exr``.
 - ``meta.json``: scene digest, integrator/translator versions, Mitsuba and Dr.Jit versions, variant,
   spp, pattern, seeds, render time, and the sha256 of each image file. Written last.
 
@@ -125,6 +126,9 @@ def status(scene: Scene, kinds=KINDS) -> Status:
         return Status(key, "stale", "the scene changed since the reference was made")
     if meta.get("integrator_version") != integrator.VERSION or meta.get("translator_version") != TRANSLATOR_VERSION:
         return Status(key, "stale", "the integrator or the translation changed since")
+    if "conditioning" in meta["images"] and "exact" in kinds and \
+            meta["images"]["conditioning"].get("version", 1) != conditioning.VERSION:
+        return Status(key, "stale", "the conditioning probes changed since (python -m reference update --kind exact)")
     return Status(key, "fresh")
 
 
@@ -245,8 +249,9 @@ def measure_conditioning(scene: Scene, exact: np.ndarray, spp: int, components: 
     from .gate import thresholds
     t = thresholds(scene.name, "exact")
     cond = conditioning.measure(scene, exact, spp=spp, atol=t["atol"], rtol=t["rtol"], components=components)
-    info = {"spp": spp, "atol": t["atol"], "rtol": t["rtol"], "offset_scales": list(conditioning.OFFSET_SCALES),
-            "shift_pixels": conditioning.SHIFT, "shift_offset_scales": list(conditioning.SHIFT_OFFSET_SCALES),
+    info = {"version": conditioning.VERSION, "spp": spp, "atol": t["atol"], "rtol": t["rtol"],
+            "ray_starts": [list(r) for r in conditioning.RAY_STARTS], "shift_pixels": conditioning.SHIFT,
+            "shift_ray_starts": [list(r) for r in conditioning.SHIFT_STARTS], "cutoff_probe_min_weight": 0.0,
             "fractions": {c: float(getattr(cond, c).mean()) for c in conditioning.CAUSES},
             "ill_fraction": float(cond.ill.mean())}
     return cond, info

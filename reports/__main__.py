@@ -38,6 +38,9 @@ def main(argv=None) -> int:
     g.add_argument("--spp", type=int, help="samples per pixel asked of it (default: the scene's own for "
                    "centers, gate.toml's for jittered)")
     g.add_argument("--tracer-timeout", type=float, default=600.0, help="seconds per scene before it is killed")
+    g.add_argument("--tree-cmd", help='its ray tree of one camera sample, e.g. "prog {scene_json} --tree {tree} '
+                                      '--pixel {x} {y} --sample {sample}": the report compares it node by node with '
+                                      "the reference's at each failing check's worst pixels (SPEC.md, \"Your own ray tree\")")
     ap.add_argument("--junit-xml", help="also write a JUnit XML file: one test case per scene and mode")
     try:
         args = ap.parse_args(argv)
@@ -57,12 +60,12 @@ def main(argv=None) -> int:
             return 2
         try:
             tracer = external.Tracer(args.tracer_cmd, pattern=args.pattern, label=args.label, spp=args.spp,
-                                     timeout=args.tracer_timeout)
+                                     timeout=args.tracer_timeout, tree_command=args.tree_cmd)
         except external.UsageError as exc:
             print(exc, file=sys.stderr)
             return 2
-    elif args.pattern or args.spp:
-        print("--pattern and --spp describe a tracer given with --tracer-cmd", file=sys.stderr)
+    elif args.pattern or args.spp or args.tree_cmd:
+        print("--pattern, --spp and --tree-cmd describe a tracer given with --tracer-cmd", file=sys.stderr)
         return 2
 
     paths = [Path(p) for p in args.scenes] or scenes.canonical()
@@ -94,7 +97,7 @@ def main(argv=None) -> int:
 
 
 def summary_table(results: dict) -> str:
-    rows = [("scene", "exact", "statistical", "tracer s", "Mrays/s", "Mitsuba s", "worst check")]
+    rows = [("scene", "exact", "statistical", "tracer s", "Mrays/s", "Mitsuba s", "diagnosis")]
 
     def verdict(v, mode):
         if mode not in v:
@@ -103,19 +106,20 @@ def summary_table(results: dict) -> str:
 
     for s in sorted(results["scenes"], key=lambda s: (s["passed"], s["name"])):
         v = s.get("verdicts", {})
-        w = s.get("worst")
-        if w and w.get("value") is not None:
-            worst = f"{w['region']}: {w['metric']} {w['value']:.3g} ({w['op']} {w['threshold']:.3g})"
-        else:
-            worst = "error (below)"
+        worst = "-" if s.get("passed") else ("error (below)" if s.get("errors") and not s.get("verdicts")
+                                             else s.get("headline", "fails"))
         rows.append((s["name"], verdict(v, "exact"), verdict(v, "statistical"),
                      f"{s['tracer']['seconds']:.3f}" if (s.get("tracer") or {}).get("seconds") else "-",
                      f"{s['tracer']['rays_per_second'] / 1e6:.1f}" if (s.get("tracer") or {}).get("rays_per_second")
                      else "-",
                      f"{s['mitsuba']['seconds']:.3f}" if s.get("mitsuba") else "-", worst))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    d = results.get("diagnosis")
+    if d and d.get("step"):
+        # The first line: the step of the lecture most likely wrong, and the facts under it.
+        lines[:0] = [d["headline"]] + [f"  {e}" for e in d.get("evidence", [])] + [""]
     errors = [f"{s['name']}: {e}" for s in results["scenes"] for e in s["errors"]]
     if errors:
         lines.append("\nerrors:")

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import scenes
-from reference import external
+from reference import diagnosis, external
 
 from . import quick
 from .stability import run as stability_run
@@ -97,7 +97,8 @@ def tracer_info(opts: Options) -> dict:
         return {"label": "built-in tracer", "command": None, "pattern": "centers (exact) and jittered (statistical)",
                 "modes": ["exact", "statistical"], "note": None, "external": False}
     return {"label": t.label, "command": t.command, "pattern": t.effective_pattern, "declared_pattern": t.pattern,
-            "modes": [t.mode], "note": t.note(), "external": True, "spp": t.spp, "timeout": t.timeout}
+            "modes": [t.mode], "note": t.note(), "external": True, "spp": t.spp, "timeout": t.timeout,
+            "tree_command": t.tree_command}
 
 
 def _error_verdict(scene_name: str, mode: str, message: str) -> dict:
@@ -201,9 +202,9 @@ def run_scene(path: Path, opts: Options, bar=None) -> dict:
             passed = False
             continue
         v = gate.evaluate(scene, cand, ref_m, mode=mode, artifacts_dir=folder / mode)
-        if not v.passed and opts.tracer is not None:
-            note = external.diagnose(cand.image, ref_m.exact if mode == "exact" else ref_m.converged)
         d = v.to_dict()
+        if not v.passed:
+            note = diagnosis.diagnose_verdict(d).to_dict()
         if not v.passed and (opts.candidate_fn is None or opts.faults_for is not None):
             faults = opts.faults_for(scene) if opts.faults_for is not None else 0
             d["trees"] = explain_failures(scene, v, mode, cand, opts, folder / mode / "trees", faults)
@@ -229,6 +230,12 @@ def run_scene(path: Path, opts: Options, bar=None) -> dict:
     entry["passed"] = passed
     worst = [entry["verdicts"][m]["worst"] for m in modes if not entry["verdicts"][m]["passed"]]
     entry["worst"] = worst[0] if worst else entry["verdicts"][modes[0]]["worst"]
+    # The line a user reads first: the step of the lecture most likely wrong (reference/diagnosis.py).
+    notes = [entry["verdicts"][m].get("diagnosis") for m in modes if not entry["verdicts"][m].get("passed")]
+    notes = [n for n in notes if n]
+    errs = [entry["verdicts"][m]["error"] for m in modes if entry["verdicts"][m].get("error")]
+    entry["headline"] = (notes[0]["headline"] if notes else f"the tracer failed: {errs[0]}" if errs
+                         else "passes" if passed else "fails")
     return entry
 
 
@@ -262,10 +269,14 @@ def explain_failures(scene, v, mode: str, cand, opts: Options, folder: Path, fau
     if not pixels:
         return []
     external_tracer = opts.tracer is not None
+    own_trees = external_tracer and opts.tracer.tree_command is not None
     try:
-        res = explain.explain_many(scene, list(pixels), sample=None, spp=cand.spp,
-                                   pattern="centers" if external_tracer else cand.pattern, seed=0,
-                                   faults=faults, with_tracer=not external_tracer)
+        if own_trees:
+            res = [explain.explain_yours(scene, x, y, opts.tracer, folder, spp=cand.spp) for x, y in pixels]
+        else:
+            res = explain.explain_many(scene, list(pixels), sample=None, spp=cand.spp,
+                                       pattern="centers" if external_tracer else cand.pattern, seed=0,
+                                       faults=faults, with_tracer=not external_tracer)
     except Exception as exc:  # information only: never hides the gate's verdict
         return [{"error": f"explain failed: {exc}"}]
     folder.mkdir(parents=True, exist_ok=True)
@@ -277,8 +288,8 @@ def explain_failures(scene, v, mode: str, cand, opts: Options, folder: Path, fau
         (folder / f"{stem}.txt").write_text(text + "\n")
         fd = e.get("first_divergence")
         out.append({"pixel": [x, y], "checks": pixels[(x, y)], "sample": e["sample"],
-                    "reading": fd["reading"] if fd else ("the reference alone" if external_tracer else
-                                                         "the two trees agree on this sample"),
+                    "reading": fd["reading"] if fd else ("the reference alone" if external_tracer and not own_trees
+                                                         else "the two trees agree on this sample"),
                     "text": text, "json": os.path.relpath(folder / f"{stem}.json", opts.out),
                     "txt": os.path.relpath(folder / f"{stem}.txt", opts.out)})
     return out
@@ -333,6 +344,9 @@ def run(paths: list[Path], opts: Options) -> dict:
         bar.close()
     results["summary"] = {"scenes": len(results["scenes"]), "passed": sum(s["passed"] for s in results["scenes"]),
                           "failed": sum(not s["passed"] for s in results["scenes"])}
+    run_diagnosis = diagnosis.diagnose_run(results["scenes"])
+    results["diagnosis"] = run_diagnosis.to_dict()
+    results["ladder"] = diagnosis.ladder(results["scenes"], run_diagnosis)
     ok = [Path(p) for p, s in zip(paths, results["scenes"]) if s.get("verdicts")]
     bench_file, stab_file = ROOT / "out" / "bench" / "bench.json", ROOT / "out" / "stability" / "stability.json"
     thorough = _current(bench_file)

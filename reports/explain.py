@@ -318,6 +318,36 @@ def explain_many(scene, pixels, *, sample: int | None = 0, spp: int | None = Non
     return results
 
 
+def explain_yours(scene, x: int, y: int, tracer, folder, *, spp: int, sample: int | None = None,
+                  tries: int = 4) -> dict:
+    """Another tracer's own tree (its --tree-cmd, reference.usertree) against the reference's, at the raster
+    point that tracer traced. ``sample=None`` tries the pixel's samples in order (at most ``tries``) and keeps
+    the first whose trees part, else the first."""
+    from reference.raytree import ray_trees
+    pattern = tracer.effective_pattern
+    w, h = scene.camera.width, scene.camera.height
+    for name, v, hi in (("X", x, w), ("Y", y, h)):
+        if not 0 <= v < hi:
+            raise ExplainError(f"{scene.name}: {name} must be from 0 to {hi - 1} (got {v})")
+    if sample is not None and not 0 <= sample < spp:
+        raise ExplainError(f"{scene.name}: --sample must be from 0 to {spp - 1} (got {sample})")
+    samples = [sample] if sample is not None else list(range(min(spp, tries)))
+    cond = _conditioning(scene, spp, pattern)
+    first = None
+    for i in samples:
+        yours = tracer.tree(scene, Path(folder), x=x, y=y, sample=i, spp=spp)
+        ref = ray_trees(scene, [yours["point"]])[0]
+        cmp = compare(yours, ref)
+        res = jsonable({"scene": scene.name, "pixel": [x, y], "sample": i, "spp": spp, "pattern": pattern, "seed": 0,
+                        "point": list(yours["point"]), "tracer": yours, "reference": ref, "renderer": tracer.label,
+                        "chosen": "given" if sample is not None else "first that parts",
+                        "conditioning": _pixel_conditioning(cond, x, y), **cmp})
+        first = first or res
+        if cmp["first_divergence"] is not None:
+            return res
+    return first
+
+
 def _conditioning(scene, spp: int, pattern: str):
     """The exact reference's conditioning mask when these are its points (the scene's own centres)."""
     if pattern != "centers":
@@ -333,7 +363,7 @@ def _conditioning(scene, spp: int, pattern: str):
 def _pixel_conditioning(cond, x: int, y: int) -> dict | None:
     if cond is None:
         return None
-    causes = [c for c in ("offset", "edge") if bool(getattr(cond, c)[y, x])]
+    causes = [c for c in ("offset", "edge", "cutoff") if bool(getattr(cond, c)[y, x])]
     return {"ill": bool(causes), "causes": causes, "spread": float(cond.spread[y, x])}
 
 
@@ -390,8 +420,9 @@ def format_text(res: dict) -> str:
     out = [f"{res['scene']}: pixel ({x}, {y}), sample {res['sample']} of {res['spp']} ({res['pattern']}), "
            f"raster point ({px:.6g}, {py:.6g})"]
     tt, rt = res["tracer"], res["reference"]
+    who = res.get("renderer") or "tracer"
     if tt:
-        out.append(f"  sample value: tracer {_vec(tt['value'], 7)}, reference {_vec(rt['value'], 7)}")
+        out.append(f"  sample value: {who} {_vec(tt['value'], 7)}, reference {_vec(rt['value'], 7)}")
     else:
         out.append(f"  the reference alone (what should happen here): value {_vec(rt['value'], 7)}")
     fd = res.get("first_divergence")
@@ -399,7 +430,8 @@ def format_text(res: dict) -> str:
         out.append(f"  first divergence: {fd['reading']}" if fd else "  the two trees agree node by node")
     c = res.get("conditioning")
     if c and c["ill"]:
-        why = {"offset": "the ray-start offset", "edge": "where on an edge its samples fall"}
+        why = {"offset": "the ray-start offset", "edge": "where on an edge its samples fall",
+               "cutoff": "whether branches of little weight are pruned"}
         out.append(f"  this pixel is ill-conditioned ({', '.join(c['causes'])}): its value depends on "
                    f"{' and '.join(why[k] for k in c['causes'])}, a choice two correct renderers make "
                    "differently; exact mode does not require it to match")
@@ -411,7 +443,7 @@ def format_text(res: dict) -> str:
             out.append(f"{pre}[{i}] depth {n['depth']} {_label(n)}")
             out += [f"{pre}    {s}" for s in node_lines(n)]
         return "\n".join(out)
-    out.append(f"{'':4}{'tracer':<{width}} | reference")
+    out.append(f"{'':4}{who:<{width}} | reference")
     for i, row in enumerate(res["rows"]):
         pre = _indent(row["depth"])
         mark = ">> " if row.get("first") else ("!  " if row["differences"] else "   ")
@@ -444,6 +476,11 @@ def main(argv=None) -> int:
                     help="the reference's tree alone (for a pixel of another tracer's report)")
     ap.add_argument("--fault", action="append", default=[],
                     help="plant one of tracer.FAULTS in the built-in tracer (to see explain work)")
+    ap.add_argument("--tree-cmd", help="your tracer's command that writes one sample's ray tree to {tree} "
+                                       "(placeholders {scene} {scene_json} {tree} {x} {y} {sample} {spp} {pattern} "
+                                       "{seed}; SPEC.md, \"Your own ray tree\"): compared with the reference's")
+    ap.add_argument("--tree", help="a ray tree your tracer already wrote (JSON, SPEC.md), for pixel X Y's "
+                                   "--sample: compared with the reference's")
     ap.add_argument("--json", action="store_true", help="print the trees and their comparison as JSON")
     try:
         args = ap.parse_args(argv)
@@ -463,12 +500,40 @@ def main(argv=None) -> int:
             print(f"--fault: one of {', '.join(sorted(tracer.FAULTS))} (got {f!r})", file=sys.stderr)
             return 2
         faults |= tracer.FAULTS[f]
+    from reference import external, usertree
+    if sum(map(bool, (args.tree_cmd, args.tree, args.reference_only or args.fault))) > 1:
+        print("--tree-cmd, --tree and --reference-only/--fault are alternatives: give one", file=sys.stderr)
+        return 2
     try:
         if args.spp is not None or args.pattern is not None:
             scene = scene.with_overrides(spp=args.spp, pattern=args.pattern)
-        res = explain(scene, args.x, args.y, sample=args.sample, seed=args.seed, faults=faults,
-                      with_tracer=not args.reference_only)
-    except (ExplainError, scenes.SceneError, ValueError) as exc:
+        if args.tree_cmd:
+            t = external.Tracer("prog {scene} {out}", pattern=scene.render.pattern, label="yours",
+                                tree_command=args.tree_cmd)
+            import tempfile
+            with tempfile.TemporaryDirectory(prefix="whitted-tree-") as tmp:
+                res = explain_yours(scene, args.x, args.y, t, tmp, spp=scene.render.spp, sample=args.sample)
+        elif args.tree:
+            if args.sample is None:
+                print("--tree: give the tree's --sample too", file=sys.stderr)
+                return 2
+            from reference.raytree import ray_trees
+            yours = usertree.read(args.tree, scene)
+            if yours["point"] is None:
+                if scene.render.pattern != "centers":
+                    raise usertree.TreeError(f"{args.tree}: point: a jittered sample's tree must give its raster point")
+                yours["point"] = usertree.sample_point(scene, args.x, args.y, args.sample, scene.render.spp)
+            ref = ray_trees(scene, [yours["point"]])[0]
+            res = jsonable({"scene": scene.name, "pixel": [args.x, args.y], "sample": args.sample,
+                            "spp": scene.render.spp, "pattern": scene.render.pattern, "seed": args.seed,
+                            "point": list(yours["point"]), "tracer": yours, "reference": ref, "renderer": "yours",
+                            "chosen": "given", "conditioning": _pixel_conditioning(
+                                _conditioning(scene, scene.render.spp, scene.render.pattern), args.x, args.y),
+                            **compare(yours, ref)})
+        else:
+            res = explain(scene, args.x, args.y, sample=args.sample, seed=args.seed, faults=faults,
+                          with_tracer=not args.reference_only)
+    except (ExplainError, scenes.SceneError, ValueError, external.TracerError, external.UsageError) as exc:
         print(f"{path}: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(res, indent=1) if args.json else format_text(res))

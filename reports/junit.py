@@ -26,8 +26,9 @@ def to_xml(results: dict) -> ET.ElementTree:
                 ET.SubElement(case, "error", message=v["error"])
             elif not v.get("passed"):
                 failures += 1
-                f = ET.SubElement(case, "failure", message="; ".join(v.get("failures") or ["failed"]))
-                f.text = "\n".join(v.get("failures") or [])
+                d = v.get("diagnosis") or {}
+                f = ET.SubElement(case, "failure", message=d.get("headline") or "; ".join(v.get("failures") or ["failed"]))
+                f.text = "\n".join(list(d.get("evidence", [])) + [""] + list(v.get("failures") or []))
             secs = (v.get("render_stats") or {}).get("seconds")
             if secs is not None:
                 case.set("time", f"{secs:.3f}")

@@ -54,6 +54,38 @@ def test_the_numpy_example_passes_every_canonical_scene(pattern, tmp_path):
     assert "Traceback" not in r.stderr
 
 
+# Choices two correct tracers make differently (SPEC.md, "Choices left to the tracer"): the worked example with
+# each switch must pass every canonical scene in both modes, through the documented route.
+VARIANTS = {
+    "no-cutoff": "--min-weight 0",  # the ray tree limited by max_depth alone
+    "offset-1e-3": "--offset 1e-3 --offset-rule fixed",
+    "offset-1e-5": "--offset 1e-5 --offset-rule fixed",
+    "tmin-1e-3": "--offset 1e-3 --offset-rule fixed --offset-along ray --shadow-end short",  # a t_min of 0.001
+    "tmin-relative": "--offset-along ray",
+    "shadow-short": "--shadow-end short",
+    "float32": "--float32",
+    "ties-last": "--ties last",
+    "tir-strict": "--tir strict",
+}
+# Not yet explained, so not yet accepted (and kept visible: strict, a fix is noticed): with the start offset
+# along the ray, glass_prism's refraction component fails the statistical check (a t_min of 1e-4 x max(1, |p|):
+# its pass fraction by 24 pixels of 9568, 0.99749 against 0.9975, only 4 of them next to an ill-conditioned
+# pixel; a t_min of 1e-3: its bias test, too dark), while exact mode passes both.
+VARIANT_OPEN = {("tmin-relative", "jittered"), ("tmin-1e-3", "jittered")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pattern", ["centers", "jittered"])
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_every_legitimate_choice_passes_every_canonical_scene(variant, pattern, tmp_path, request):
+    if (variant, pattern) in VARIANT_OPEN:
+        request.applymarker(pytest.mark.xfail(strict=True, reason="an open false alarm (VARIANT_OPEN)"))
+    r, results = main_job(tmp_path, f"{NUMPY} {VARIANTS[variant]}", "--pattern", pattern, "--label", variant,
+                          "--no-sweeps")
+    failing = [(s["name"], s.get("headline")) for s in results["scenes"] if not s["passed"]]
+    assert r.returncode == 0 and not failing, failing or r.stderr[-2000:]
+
+
 # fault, scene, mode, the region that must fail, and the components (the EXR layers the example writes)
 # that must fail: exactly these
 NUMPY_FAULTS = [

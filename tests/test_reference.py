@@ -143,6 +143,36 @@ def test_every_canonical_scene_has_a_fresh_reference(path):
     assert meta["images"]["converged"]["spp"] >= 1024 and meta["images"]["exact"]["pattern"] == "centers"
 
 
+@pytest.mark.parametrize("path", scenes.canonical() + scenes.stress(), ids=lambda p: p.stem)
+def test_every_stored_conditioning_mask_is_within_its_cap(path):
+    """The mask's size is a property of the reference (what exact mode cannot test): held to gate.toml's cap
+    here, where references are made, and never failed against a tracer."""
+    s = scenes.load(path)
+    if gate.expected_difference(s.name):
+        pytest.skip("a documented breakdown of Mitsuba (gate.toml): its offsets decide most pixels there")
+    cond = store.load(s, kinds=("exact",)).conditioning
+    cap = gate.thresholds(s.name, "exact")["max_ill_conditioned_fraction"]
+    assert cond.ill.mean() <= cap, f"{s.name}: {cond.ill.mean():.2%} of the image is ill-conditioned, cap {cap:.0%}"
+    # the range a correct tracer may give holds the reference itself, and is wider than the tolerance only in the mask
+    for p in cond.below:
+        assert (cond.below[p] <= 0).all() and (cond.above[p] >= 0).all(), p
+
+
+def test_the_cutoff_probe_brackets_every_cutoff(mi_variant):
+    """Light below a pruned branch is non-negative, so a cutoff between 0 and MIN_WEIGHT gives a value between
+    the reference's and the no-cutoff render's: cornell_box's glass, where the cutoff moves pixels most."""
+    from reference import integrator
+    s = scenes.load(ROOT / "scenes/canonical/cornell_box.toml")
+    ref = store.load(s, kinds=("exact",))
+    none = render_whitted(s, min_weight=0.0).image.astype(np.float64)
+    mid = render_whitted(s, min_weight=integrator.MIN_WEIGHT / 10).image.astype(np.float64)
+    base = ref.exact.astype(np.float64)
+    lo, hi = np.minimum(base, none), np.maximum(base, none)
+    assert ((mid >= lo - 1e-6 * (1 + lo)) & (mid <= hi + 1e-6 * (1 + hi))).all()
+    assert (none >= base - 1e-6 * (1 + base)).all()  # more of the tree is never less light
+    assert ref.conditioning.cutoff.sum() > 0 and not ref.conditioning.outside("image", none, base, 1e-4, 1e-3).any()
+
+
 @pytest.mark.parametrize("name", ["glass_sphere", "cornell_box", "directional_sun"])
 def test_fresh_mitsuba_render_agrees_with_stored_converged(name, mi_variant):
     """Catches a stale store or a translation change: a new low-spp Mitsuba image is tested against the

@@ -28,6 +28,8 @@ def _main(argv=None) -> int:
     r.add_argument("--threads", type=int, help="render threads (default: all cores)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    # planted bugs (tracer.FAULTS), for the suite's own tests of its diagnosis; never for real use
+    r.add_argument("--fault", action="append", default=[], help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
 
     import os
@@ -71,7 +73,14 @@ def _main(argv=None) -> int:
 
     from tqdm import tqdm
 
-    from . import RenderError, render
+    from . import FAULTS, RenderError, render
+    unknown = [f for f in args.fault if f not in FAULTS]
+    if unknown:
+        print(f"--fault {unknown[0]}: not one of {', '.join(FAULTS)}", file=sys.stderr)
+        return 2
+    faults = 0
+    for f in args.fault:
+        faults |= FAULTS[f]
 
     bar = tqdm(total=scene.camera.width * scene.camera.height, unit="px", unit_scale=True, leave=False,
                desc=scene.name, disable=None, mininterval=0.25)
@@ -83,7 +92,7 @@ def _main(argv=None) -> int:
           f"({scene.render.pattern})", file=sys.stderr, flush=True)
     result = None
     try:
-        result = render(scene, threads=args.threads, seed=args.seed, progress=progress)
+        result = render(scene, threads=args.threads, seed=args.seed, progress=progress, faults=faults)
     except KeyboardInterrupt:
         pass
     except RenderError as exc:

@@ -1,0 +1,374 @@
+"""Which step of the lecture is most likely wrong: a diagnosis over all failing checks, per scene and for a run.
+
+A student acts on one line, so the line names a step of the Whitted lecture (STEPS), not the largest
+number. The rules reason over the evidence each verdict carries (reference/evidence.py) and over which
+scenes fail together:
+- an encoding fault moves every pixel by one curve (or swaps channels), background included;
+- a camera fault moves silhouettes: the differences are the reference moved by a fraction of a pixel, or
+  nothing matches at all, background included; a sample-pattern fault moves them by a part of a stratum;
+- a fault in diffuse shading shows in the direct component (the camera ray's own hit): Lambert's terms
+  move nearly every lit pixel, ambient moves the shadows of the scenes that have ambient light and no
+  other, shadow rays darken some lit pixels or light up shadowed ones; an intersection fault is confined to
+  one kind of shape;
+- a fault in a specular step leaves the direct component alone: mirror reflection moves the reflection
+  component of every mirror scene; the depth limit only where trees are deep, black where one ends too
+  soon; total internal reflection the reflection inside glass only; refraction changes the refracted
+  picture itself; Fresnel only its weights, the reflected and refracted light moving in opposite senses.
+Each diagnosis says its step, a sentence of what points there, and the evidence lines under it.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+
+STEPS = {
+    "camera": "camera and ray generation",
+    "intersection": "intersection",
+    "lambert": "Lambert shading (cosine, falloff, albedo, checker)",
+    "ambient": "ambient light",
+    "shadows": "shadow rays",
+    "mirror": "mirror reflection",
+    "refraction": "refraction (Snell's law, the eta^2 radiance scaling)",
+    "fresnel": "the Fresnel term",
+    "tir": "total internal reflection",
+    "depth": "the depth limit",
+    "sampling": "the sample pattern",
+    "encoding": "output encoding and channels",
+}
+
+
+@dataclass
+class Diagnosis:
+    step: str | None  # a key of STEPS; None when nothing fails
+    why: str  # one sentence: what points to that step
+    evidence: list[str] = field(default_factory=list)  # the facts under it, most telling first
+    scenes: list[str] = field(default_factory=list)  # where it was seen (a run's diagnosis)
+
+    @property
+    def headline(self) -> str:
+        if self.step is None:
+            return self.why
+        return f"most likely wrong: {STEPS[self.step]}: {self.why}"
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "headline": self.headline, "step_title": STEPS.get(self.step)}
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f} %" if x >= 0.01 else f"{100 * x:.2g} %"
+
+
+def _sign(b: float) -> str:
+    return "too bright" if b > 0 else "too dark"
+
+
+def _failing(v: dict) -> set[str]:
+    return {c["region"] for c in v["checks"] if not c["passed"]}
+
+
+def _comp(ev: dict, name: str, failed: set[str]) -> dict | None:
+    """A component's evidence when one of its checks failed."""
+    c = ev.get("components", {}).get(name)
+    return c if c is not None and f"{name} component" in failed else None
+
+
+def _region(ev: dict, *names) -> dict | None:
+    """The first of ``names`` that the image has (shadow regions: the union's evidence is not kept, the
+    largest light's is taken)."""
+    regions = ev.get("regions", {})
+    for n in names:
+        if n == "shadow":
+            sh = [r for k, r in regions.items() if k.startswith("shadow")]
+            if sh:
+                return max(sh, key=lambda r: r["pixels"] * max(r["failing"], 1e-9))
+        elif n in regions:
+            return regions[n]
+    return None
+
+
+def _shift_says(ev: dict, spp: int) -> tuple[str, str] | None:
+    """camera or sampling, when the failing pixels are the reference moved by a fraction of a pixel."""
+    s = ev.get("shift")
+    if not s or s["explained"] < 0.5:
+        return None
+    d = (s["dx"] ** 2 + s["dy"] ** 2) ** 0.5
+    k = max(1, round(spp ** 0.5))
+    if abs(s["scale"]) * 100 > 0.1:  # a zoom: 0.1 pixel at 100 pixels from the centre
+        return "camera", f"the picture is scaled about its centre by {1 + s['scale']:.4f} (the field of view)"
+    if k > 1 and abs(d - 0.5 / k) < 0.3 / k and d < 0.45:
+        return "sampling", (f"the picture is moved by {d:.3f} pixel, half a stratum at {k} x {k} samples: the "
+                            f"sample points sit off the strata's centres")
+    return "camera", f"the picture is moved by ({s['dx']:+.2f}, {s['dy']:+.2f}) pixel: the camera rays start from the wrong raster points"
+
+
+def diagnose_verdict(v: dict) -> Diagnosis:
+    """The step most likely wrong for one scene in one mode (a Verdict.to_dict())."""
+    if v.get("passed"):
+        return Diagnosis(None, "passes")
+    if v.get("error"):
+        return Diagnosis(None, f"the tracer failed: {v['error']}")
+    ev = v["summary"].get("evidence", {})
+    failed = _failing(v)
+    spp = v.get("candidate", {}).get("spp", 1)
+    mode = v.get("mode", "exact")
+    lines: list[str] = []
+    regions = ev.get("regions", {})
+    for name, r in sorted(regions.items(), key=lambda kv: -kv[1]["failing"]):
+        if r["failing"] > 0 and name != "image":
+            lines.append(f"{name}: {_pct(r['failing'])} of its {r['pixels']} pixels fail, "
+                         f"{_sign(r['failing_bias'])} there ({r['failing_bias']:+.1%})")
+    for name, c in ev.get("components", {}).items():
+        if f"{name} component" in failed:
+            lines.append(f"{name} component: {_pct(c['failing'])} of its pixels fail, {_sign(c['bias'])} "
+                         f"({c['bias']:+.1%}), correlation with the reference {c['corr']:.3f}")
+
+    def out(step, why):
+        return Diagnosis(step, why, lines[:6])
+
+    enc = ev.get("encoding", {})
+    if enc.get("srgb"):
+        return out("encoding", "the image looks sRGB-encoded (gamma applied); write linear radiance")
+    if enc.get("channels"):
+        return out("encoding", f"the channels are in the wrong order (it matches with channels {enc['channels']})")
+    curve = enc.get("curve")
+    bg = regions.get("background")
+    image = regions.get("image", {"failing": 0})
+    if curve and curve["residual"] < 0.02 and image["failing"] > 0.5 and (abs(curve["gamma"] - 1) > 0.03
+                                                                          or abs(curve["gain"] - 1) > 0.02):
+        return out("encoding", f"every pixel is the reference under one curve (gain {curve['gain']:.3f}, "
+                               f"exponent {curve['gamma']:.3f}), the background too")
+    if bg and bg["failing"] > 0.2 and image["failing"] > 0.3 and not ev.get("components", {}).get("direct", {}).get("corr", 0) > 0.9:
+        return out("camera", "nothing is where it should be, the background included: the camera's rays go elsewhere")
+    d, rf, rr = (_comp(ev, c, failed) for c in ("direct", "reflection", "refraction"))
+    has_comps = bool(ev.get("components"))
+    lit, sh, edges = _region(ev, "lit_diffuse"), _region(ev, "shadow"), _region(ev, "edges")
+    scene = v["summary"].get("scene", {})
+    materials = set(scene.get("materials", []))
+
+    # Silhouettes moved: failing pixels on edges far more than inside.
+    interior = max((r["failing"] for n, r in regions.items() if n not in ("edges", "image", "background")), default=0)
+    if edges and edges["failing"] > 0.05 and edges["failing"] > 3 * interior:
+        said = _shift_says(ev, spp)
+        if said:
+            return out(*said)
+    if mode == "statistical" and edges and image["failing"] > 0:
+        on_edges = edges["failing"] * edges["pixels"] / max(image["failing"] * image["pixels"], 1)
+        if on_edges > 0.5 and (not lit or lit["failing"] < 0.01):
+            return out("sampling", f"{_pct(min(on_edges, 1))} of the failing pixels sit on edges, where the "
+                                   f"sample points decide: they are not spread uniformly over the pixel")
+    if has_comps and d is None and (rf or rr):
+        return _specular(rf, rr, materials, out)
+    if not has_comps:  # regions only
+        refl, refr = _region(ev, "reflection"), _region(ev, "refraction")
+        diffuse_bad = (lit and lit["failing"] > 0.01) or (sh and sh["failing"] > 0.01)
+        if not diffuse_bad and (refl and refl["failing"] > 0 or refr and refr["failing"] > 0):
+            return _specular(refl if "reflection" in failed else None, refr if "refraction" in failed else None,
+                             materials, out)
+    if sh and sh["failing"] > 0.2 and sh["failing_bias"] > 0 and (not lit or lit["failing"] < 0.05):
+        if scene.get("ambient") and sh["failing_bias"] < 0:
+            return out("ambient", "only shadowed pixels fail, too dark: where ambient light is all there is")
+        return out("shadows", "shadowed pixels are lit: the shadow rays miss their occluders")
+    # The camera ray's own hit is wrong: intersection or diffuse shading.
+    hits = ev.get("first_hit", {})
+    kinds = {k: h for k, h in hits.items() if k in ("sphere", "rectangle", "mesh") and h["pixels"] >= 50}
+    bad_kinds = [k for k, h in kinds.items() if h["failing"] > 0.05]
+    if len(kinds) > 1 and len(bad_kinds) == 1 and all(h["failing"] < 0.01 for k, h in kinds.items() if k != bad_kinds[0]):
+        k = bad_kinds[0]
+        if not (k == "rectangle" and "checker" in hits and hits["checker"]["failing"] > 0.05
+                and hits.get("diffuse", {"failing": 0})["failing"] < 0.01):
+            return out("intersection", f"only pixels that see a {k} first fail ({_pct(kinds[k]['failing'])} of "
+                                       f"them); other shapes are right")
+    if "checker" in hits and hits["checker"]["failing"] > 0.5 and hits.get("diffuse", {"failing": 0})["failing"] < 0.01:
+        return out("lambert", "only the checkerboard's pixels fail: its squares or its two albedos")
+    if sh and sh["failing"] > 0.2 and (not lit or lit["failing"] < 0.05) and scene.get("ambient"):
+        return out("ambient", f"only shadowed pixels fail ({_sign(sh['failing_bias'])}), where ambient light "
+                              f"is all there is")
+    if lit and lit["failing"] > 0.5 and abs(lit["failing_bias"]) > 0:
+        if lit["failing_bias"] < 0 and lit["failing"] < 0.9 and lit.get("corr", 1) < 0.98:
+            return out("shadows", f"lit pixels go dark ({_pct(lit['failing'])} of them), not all: shadow rays "
+                                  f"find occluders where there are none")
+        return out("lambert", f"nearly every lit diffuse pixel is wrong ({_pct(lit['failing'])}, "
+                              f"{_sign(lit['failing_bias'])}): the lighting equation itself")
+    if lit and lit["failing"] > 0 and lit["failing_bias"] < 0:
+        return out("shadows", f"some lit pixels go dark ({_pct(lit['failing'])}): shadow rays blocked by the "
+                              f"surface they start from or by something beyond the light")
+    if sh and sh["failing"] > 0:
+        return out("shadows", f"shadowed pixels are wrong ({_pct(sh['failing'])}, {_sign(sh['failing_bias'])})")
+    if lit and lit["failing"] > 0:
+        return out("lambert", f"lit diffuse pixels are wrong ({_pct(lit['failing'])}, {_sign(lit['failing_bias'])})")
+    if rf or rr:
+        return _specular(rf, rr, materials, out)
+    return out(None, "fails, with no single effect to blame: " + "; ".join(sorted(failed)))
+
+
+def _specular(rf, rr, materials, out) -> Diagnosis:
+    if rr is not None:
+        if rf is not None and rf["bias"] * rr["bias"] < 0 and rr["corr"] > 0.95:
+            return out("fresnel", f"reflected light {_sign(rf['bias'])} and refracted light {_sign(rr['bias'])}, "
+                                  f"the refracted picture itself right: the split between them")
+        if rr["corr"] > 0.995 and abs(rr["bias"]) > 0.05:
+            return out("refraction", f"the refracted light is {_sign(rr['bias'])} by a constant factor "
+                                     f"({rr['bias']:+.0%}): the eta^2 radiance scaling")
+        if rr["corr"] > 0.98 and rf is None:
+            return out("fresnel", f"the refracted light is {_sign(rr['bias'])} where its picture is right: its weight")
+        return out("refraction", "the refracted picture differs from the reference's: the refracted rays go elsewhere")
+    if "mirror" not in materials:
+        return out("tir", f"inside glass, the reflected light is {_sign(rf['bias'])}, the refracted light right: "
+                          f"rays that should reflect totally")
+    if rf["to_black"] > 0.5 or rf["from_black"] > 0.5:
+        return out("depth", "reflections go black where the reference still sees something, or show something "
+                            "where it is black: the ray tree ends at the wrong depth")
+    return out("mirror", f"the mirror-reflected light is wrong ({_pct(rf['failing'])}, {_sign(rf['bias'])})")
+
+
+def diagnose_run(entries: list[dict]) -> Diagnosis:
+    """One diagnosis for a whole run: each failing scene's, then what the pattern of failing and passing
+    scenes says (``entries``: results.json's scenes, each with ``name`` and ``verdicts``)."""
+    per: list[tuple[str, dict, Diagnosis]] = []
+    passing: list[dict] = []
+    for e in entries:
+        for mode, v in e.get("verdicts", {}).items():
+            if v.get("passed"):
+                passing.append(v)
+            elif not v.get("error"):
+                per.append((e["name"], v, diagnose_verdict(v)))
+    if not per:
+        return Diagnosis(None, "every scene passes" if entries else "nothing was gated")
+    votes = Counter(d.step for _, _, d in per if d.step)
+    if not votes:
+        return Diagnosis(None, per[0][2].why, per[0][2].evidence, sorted({n for n, _, _ in per}))
+    step, _ = votes.most_common(1)[0]
+    failing_scenes = sorted({n for n, _, _ in per})
+    feats = {n: v["summary"].get("scene", {}) for n, v, _ in per}
+    pass_feats = [v["summary"].get("scene", {}) for v in passing]
+    why = next(d.why for _, _, d in per if d.step == step)
+    extra = []
+    # Ambient: only scenes with ambient light fail, and some without pass.
+    if step in ("shadows", "lambert") and all(f.get("ambient") for f in feats.values()) and \
+            any(not f.get("ambient") for f in pass_feats):
+        step, why = "ambient", "only the scenes with ambient light fail, and there the shadows most"
+    # Depth or mirror: a mirror scene passes while another fails.
+    if step == "mirror":
+        shallow = [f for f in pass_feats if "mirror" in f.get("materials", [])]
+        if shallow:
+            step, why = "depth", ("mirror scenes with shallow ray trees pass, deep ones fail: the ray tree "
+                                  "ends at the wrong depth")
+    # TIR: reflection fails in glass scenes only, mirror scenes pass.
+    if step in ("mirror", "depth") and all("glass" in f.get("materials", []) for f in feats.values()) and \
+            any("mirror" in f.get("materials", []) and "glass" not in f.get("materials", []) for f in pass_feats):
+        step, why = "tir", "the reflected light is wrong in glass scenes only; mirrors are right"
+    # Glass steps cannot fail a scene without glass, nor mirror steps a scene with neither mirror nor glass.
+    if step in ("fresnel", "refraction", "tir") and any("glass" not in f.get("materials", []) for f in feats.values()):
+        if all({"mirror", "glass"} & set(f.get("materials", [])) for f in feats.values()):
+            step, why = "mirror", "scenes with mirrors and no glass fail too: the reflection itself"
+    # Intersection: every failing scene has a kind of shape that no passing scene has.
+    if step in ("lambert", "shadows"):
+        kinds = set.intersection(*(set(f.get("shapes", [])) for f in feats.values()))
+        for k in sorted(kinds):
+            if pass_feats and all(k not in f.get("shapes", []) for f in pass_feats):
+                step, why = "intersection", f"only the scenes with a {k} fail"
+    if len(failing_scenes) > 1:
+        extra.append(f"fails in {', '.join(failing_scenes)}; passes in {len(entries) - len(failing_scenes)} other scenes")
+    first = next(d for _, _, d in per if d.step == step) if any(d.step == step for _, _, d in per) else per[0][2]
+    return Diagnosis(step, why, extra + first.evidence, failing_scenes)
+
+
+def _tests(step: str, feats: dict) -> list[str]:
+    """The regions and components of a scene (by its features) that test a step."""
+    mats, shapes = set(feats.get("materials", [])), set(feats.get("shapes", []))
+    return {
+        "camera": ["edges", "background"],
+        "intersection": [f"first hits on {k}s" for k in sorted(shapes)],
+        "lambert": ["lit_diffuse"] + (["first hits on checkers"] if "checker" in mats else []),
+        "ambient": ["shadow"] if feats.get("ambient") else [],
+        "shadows": ["shadow"],
+        "mirror": ["reflection component"] if "mirror" in mats else [],
+        "refraction": ["refraction component"] if "glass" in mats else [],
+        "fresnel": ["reflection component", "refraction component"] if "glass" in mats else [],
+        "tir": ["reflection component"] if "glass" in mats else [],
+        "depth": ["reflection component"] if mats & {"mirror", "glass"} and feats.get("max_depth", 0) >= 2 else [],
+        "sampling": ["image"],
+        "encoding": ["image"],
+    }[step]
+
+
+def _failing_tests(step: str, v: dict) -> list[str]:
+    """Which of a verdict's tests of ``step`` fail."""
+    failed = _failing(v)
+    ev = v.get("summary", {}).get("evidence", {})
+    out = []
+    for t in _tests(step, v.get("summary", {}).get("scene", {})):
+        if t.startswith("first hits on "):
+            kind = t[len("first hits on "):-1]
+            h = ev.get("first_hit", {}).get(kind)
+            if h and h["failing"] > 0.01:
+                out.append(t)
+        elif t == "shadow":
+            if any(r.startswith("shadow") for r in failed):
+                out.append(t)
+        elif t == "edges":
+            r = ev.get("regions", {}).get("edges")
+            if r and r["failing"] > 0.05:
+                out.append(t)
+        elif t in failed:
+            out.append(t)
+    return out
+
+
+def _reaches(step: str, feats: dict) -> bool:
+    """Can a fault in ``step`` change a scene with these features?"""
+    mats = set(feats.get("materials", []))
+    if step == "ambient":
+        return bool(feats.get("ambient"))
+    if step in ("refraction", "fresnel", "tir"):
+        return "glass" in mats
+    if step in ("mirror", "depth"):
+        return bool(mats & {"mirror", "glass"})
+    return True
+
+
+def ladder(entries: list[dict], run: Diagnosis | None = None) -> list[dict]:
+    """The lecture's steps as rows: the scenes, regions and components that test each one, and whether they
+    pass. A row fails when the diagnosis names its step. The other rows are judged on the scenes that the
+    named steps cannot reach (a refraction fault leaves the scenes without glass alone): 'pass' when their
+    tests pass there, 'affected' when some fail there too, 'masked' when every scene that tests the step is
+    reached by a named one (it cannot be told apart), 'untested' when no scene of the run tests it."""
+    run = run or diagnose_run(entries)
+    named = {run.step} if run.step else set()
+    for e in entries:
+        for v in e.get("verdicts", {}).values():
+            d = v.get("diagnosis")
+            if isinstance(d, dict) and d.get("step"):
+                named.add(d["step"])
+    rows = []
+    for step, title in STEPS.items():
+        tested, failing, clear, clear_failing = [], [], 0, 0
+        for e in entries:
+            for mode, v in e.get("verdicts", {}).items():
+                if v.get("error"):
+                    continue
+                if step == "sampling" and mode != "statistical" and len(e.get("verdicts", {})) > 1:
+                    continue  # the pattern's own test is the statistical one when both modes run
+                feats = v.get("summary", {}).get("scene", {})
+                ts = _tests(step, feats)
+                if not ts:
+                    continue
+                tested.append(f"{e['name']} ({mode}): {', '.join(ts)}")
+                bad = [] if v.get("passed") else _failing_tests(step, v)
+                if bad:
+                    failing.append(f"{e['name']} ({mode}): {', '.join(bad)}")
+                if not any(_reaches(n, feats) for n in named if n != step):
+                    clear += 1
+                    clear_failing += bool(bad)
+        if not tested:
+            status = "untested"
+        elif step in named:
+            status = "fail"
+        elif not failing:
+            status = "pass"
+        elif clear == 0:
+            status = "masked"
+        else:
+            status = "affected" if clear_failing else "pass"
+        rows.append({"step": step, "title": title, "status": status, "tested_by": tested, "failing": failing})
+    return rows

@@ -1,0 +1,149 @@
+"""What a failed comparison looks like, measured once per verdict for the diagnosis (reference/diagnosis.py).
+
+A check says *that* a region or a component is wrong; the diagnosis needs *how*: which share of each
+region's pixels fail, whether the tracer is too bright or too dark there, whether a component still has
+the reference's structure (a wrong weight) or not (a wrong direction), whether failing pixels went black
+(a branch cut off) or lit up where the reference is black, which kind of surface the failing pixels see
+first, whether the whole image is the reference under one monotone curve (an encoding), and whether it is
+the reference moved by a fraction of a pixel (the camera or the sample points). All of it is plain data
+in ``Verdict.summary["evidence"]``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+DARK = 1e-6  # radiance below which a pixel counts as black
+
+
+def _luma(a: np.ndarray) -> np.ndarray:
+    return np.asarray(a, np.float64) @ LUMA
+
+
+def _bias(test, ref, mask) -> float:
+    """Relative difference of the means over ``mask``: +0.1 is 10 % too bright."""
+    if not mask.any():
+        return 0.0
+    r, t = _luma(ref)[mask].mean(), _luma(test)[mask].mean()
+    return float((t - r) / max(abs(r), 1e-4))
+
+
+def _corr(test, ref, mask) -> float:
+    """Pearson correlation of the luminances over ``mask`` (1: the same picture, maybe scaled)."""
+    if mask.sum() < 3:
+        return 1.0
+    a, b = _luma(test)[mask], _luma(ref)[mask]
+    sa, sb = a.std(), b.std()
+    if sa == 0 or sb == 0:
+        return 1.0 if sa == sb else 0.0
+    return float(np.clip(((a - a.mean()) * (b - b.mean())).mean() / (sa * sb), -1, 1))
+
+
+def _roughness(test, ref, fail) -> float | None:
+    """How much the ratio test / ref jumps between neighbouring failing pixels, against its own size: near 0
+    when the tracer's light is the reference's times a smooth factor (a wrong weight), near 1 or more when
+    it shows other things (a wrong direction)."""
+    lt, lr = _luma(test), _luma(ref)
+    eps = 1e-3 * max(float(lr[fail].mean()) if fail.any() else 0.0, 1e-6)
+    r = np.log((lt + eps) / (lr + eps))
+    pairs = [(r[:, 1:], r[:, :-1], fail[:, 1:] & fail[:, :-1]), (r[1:], r[:-1], fail[1:] & fail[:-1])]
+    jumps = np.concatenate([np.abs(a - b)[m] for a, b, m in pairs])
+    if jumps.size < 10:
+        return None
+    size = float(np.median(np.abs(r[fail])))
+    return float(np.median(jumps) / size) if size > 0 else None
+
+
+def plane(test, ref, fail, support) -> dict:
+    """The evidence of one region or component: where it has light (``support``), which share fails, the
+    sign of the error, the structure, and the pixels that went black or lit up."""
+    n = int(support.sum())
+    f = fail & support
+    nf = int(f.sum())
+    lt, lr = _luma(test), _luma(ref)
+    return {"pixels": n, "failing": nf / n if n else 0.0, "bias": _bias(test, ref, support),
+            "failing_bias": _bias(test, ref, f) if nf else 0.0, "corr": _corr(test, ref, support),
+            "to_black": float(((lt < DARK) & (lr >= DARK))[f].mean()) if nf else 0.0,
+            "from_black": float(((lr < DARK) & (lt >= DARK))[f].mean()) if nf else 0.0,
+            "roughness": _roughness(test, ref, f)}
+
+
+def first_hits(scene, aovs: dict, fail: np.ndarray) -> dict:
+    """Failing share of the pixels whose samples all see the same first surface, by its shape kind and by
+    its material kind (and the background)."""
+    idx = np.asarray(aovs["shape"], np.float64)
+    pure = np.abs(idx - np.round(idx)) < 1e-6
+    if "shape2" in aovs:  # mean of the square equals the square of the mean: every sample saw one shape
+        pure &= np.abs(np.asarray(aovs["shape2"]) - idx * idx) < 1e-3
+    k = np.round(idx).astype(int) - 1
+    out: dict = {}
+
+    def add(name, m):
+        n = int(m.sum())
+        if n:
+            e = out.setdefault(name, {"pixels": 0, "failing_pixels": 0})
+            e["pixels"] += n
+            e["failing_pixels"] += int((fail & m).sum())
+
+    add("background", pure & (k < 0))
+    for i, shape in enumerate(scene.shapes):
+        m = pure & (k == i)
+        add(shape.kind, m)
+        add(scene.material_of(shape).kind, m)
+    for e in out.values():
+        e["failing"] = e["failing_pixels"] / e["pixels"]
+    return out
+
+
+def encoding(img: np.ndarray, ref: np.ndarray) -> dict:
+    """Is the image the reference under one curve applied to every pixel, or with its channels swapped?"""
+    from scenes.images import srgb_decode
+    a, b = img.astype(np.float64), ref.astype(np.float64)
+    raw = float(np.abs(a - b).mean())
+    decoded = float(np.abs(srgb_decode(np.clip(a, 0, 1)) - b).mean())
+    perms = [(2, 1, 0), (1, 0, 2), (0, 2, 1), (1, 2, 0), (2, 0, 1)]
+    best = min(perms, key=lambda p: np.abs(a[..., list(p)] - b).mean())
+    swapped = float(np.abs(a[..., list(best)] - b).mean())
+    # One curve for all: the log-ratio is a smooth function of the reference's value alone.
+    m = (b > 1e-3) & (a > 1e-6)
+    curve = None
+    if m.sum() > 100:
+        x, y = np.log(b[m]), np.log(a[m])
+        A = np.stack([x, np.ones_like(x)], -1)
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        resid = float(np.sqrt(np.mean((A @ coef - y) ** 2)))
+        curve = {"gamma": float(coef[0]), "gain": float(np.exp(coef[1])), "residual": resid}
+    return {"srgb": bool(raw > 0 and decoded < 0.2 * raw), "channels": list(best) if raw > 0 and swapped < 0.2 * raw
+            else None, "curve": curve}
+
+
+def shift(img: np.ndarray, ref: np.ndarray, fail: np.ndarray) -> dict | None:
+    """The sub-pixel displacement that best explains the differences at failing pixels (first order: test -
+    ref ~ -grad(ref) . delta), as a translation and a scale about the image centre; None when the failing
+    pixels are not where the reference has gradients."""
+    L, T = _luma(ref), _luma(img)
+    gy, gx = np.gradient(L)
+    h, w = L.shape
+    m = fail & ((np.abs(gx) + np.abs(gy)) > 1e-3)
+    if m.sum() < 20:
+        return None
+    ys, xs = np.nonzero(m)
+    cx, cy = xs - (w - 1) / 2, ys - (h - 1) / 2
+    A = np.stack([gx[m], gy[m], gx[m] * cx + gy[m] * cy], -1)
+    d = L[m] - T[m]
+    coef, *_ = np.linalg.lstsq(A, d, rcond=None)
+    explained = 1 - float(np.sum((A @ coef - d) ** 2) / max(np.sum(d * d), 1e-30))
+    return {"dx": float(coef[0]), "dy": float(coef[1]), "scale": float(coef[2]), "explained": explained}
+
+
+def gather(scene, img, ref_img, masks, fail, aovs, comps=None, ref_comps=None, comp_fail=None) -> dict:
+    """Everything above for one verdict: ``fail`` is the image's failing-pixel map (exact mode: outside the
+    range a correct tracer may give, ill-conditioned pixels included), ``comp_fail`` each component's."""
+    out = {"regions": {n: plane(img, ref_img, fail, m) for n, m in masks.items() if m.any()},
+           "first_hit": first_hits(scene, aovs, fail), "encoding": encoding(img, ref_img),
+           "shift": shift(img, ref_img, fail), "components": {}}
+    for c, (cf, _) in (comp_fail or {}).items():
+        cand, ref = np.asarray(comps[c]), ref_comps[c]
+        support = (ref > 0).any(-1) | (cand > 0).any(-1)
+        out["components"][c] = plane(cand, ref, cf, support)
+    return out

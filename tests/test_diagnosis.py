@@ -1,0 +1,62 @@
+"""The diagnosis (reference/diagnosis.py): the first line names the step of the lecture that is broken.
+
+Faults the issue of a trustworthy verdict named are held to their step here: Snell's ratio inverted is
+refraction, no shadows is shadow rays, an sRGB-encoded image is the output encoding. The whole table of
+planted faults (tests/faults.py) runs through the documented external route.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import scenes
+import tracer
+from reference import diagnosis, evidence, gate, store
+
+from test_gate import ROOT, builtin_candidate
+
+
+def verdict(scene_name, mode, faults):
+    s = scenes.load(ROOT / f"scenes/canonical/{scene_name}.toml")
+    ref = store.load(s)
+    return gate.evaluate(s, builtin_candidate(s, mode, faults=faults), ref, mode=mode)
+
+
+@pytest.mark.parametrize("fault,scene_name,mode,step", [
+    ("snell_inverted", "glass_sphere", "exact", "refraction"),
+    ("snell_inverted", "whitted_1980", "exact", "refraction"),
+    ("no_shadows", "hard_shadow", "exact", "shadows"),
+    ("no_shadows", "two_lights", "statistical", "shadows"),
+])
+def test_core_faults_are_headlined_by_their_step(fault, scene_name, mode, step):
+    v = verdict(scene_name, mode, tracer.FAULTS[fault])
+    d = v.diagnosis()
+    assert not v.passed and d.step == step, (d.headline, d.evidence)
+    first = v.message().splitlines()[0]
+    assert diagnosis.STEPS[step] in first and "FAILED" in first
+
+
+def test_a_passing_verdict_has_no_step_and_a_run_of_passes_says_so():
+    v = verdict("hard_shadow", "exact", 0)
+    assert v.passed and v.diagnosis().step is None
+    assert diagnosis.diagnose_run([{"name": "hard_shadow", "verdicts": {"exact": v.to_dict()}}]).step is None
+
+
+def test_an_srgb_encoded_image_is_the_encoding_step():
+    s = scenes.load(ROOT / "scenes/canonical/directional_sun.toml")
+    ref = store.load(s)
+    from scenes.images import srgb_encode
+    img = (srgb_encode(ref.exact) / 255.0).astype(np.float32)
+    v = gate.evaluate(s, gate.Candidate(img, 4), ref, mode="exact")
+    assert v.diagnosis().step == "encoding" and "sRGB" in v.diagnosis().why
+
+
+def test_the_shift_estimate_finds_a_half_pixel_and_a_zoom():
+    y, x = np.mgrid[0:96, 0:128].astype(np.float64)
+    pic = lambda dx, s=0.0: np.repeat((0.5 + 0.4 * np.sin((x - 63.5) * (1 + s) / 7 + dx / 7)
+                                        * np.cos((y - 47.5) * (1 + s) / 9))[..., None], 3, -1)
+    ref = pic(0.0)
+    moved = evidence.shift(pic(0.5), ref, np.ones(ref.shape[:2], bool))
+    assert abs(abs(moved["dx"]) - 0.5) < 0.05 and abs(moved["dy"]) < 0.05 and moved["explained"] > 0.9
+    zoom = evidence.shift(pic(0.0, 0.004), ref, np.ones(ref.shape[:2], bool))
+    assert abs(abs(zoom["scale"]) - 0.004) < 0.001
