@@ -137,6 +137,16 @@ def diagnose_verdict(v: dict) -> Diagnosis:
                                                                           or abs(curve["gain"] - 1) > 0.02):
         return out("encoding", f"every pixel is the reference under one curve (gain {curve['gain']:.3f}, "
                                f"exponent {curve['gamma']:.3f}), the background too")
+    reg = ev.get("registration")
+    if reg and reg["ratio"] < 0.5 and reg["move"]:
+        k = max(1, round(spp ** 0.5))
+        half = f"{0.5 / k:+g}".lstrip("+")
+        if mode == "exact" and k > 1 and reg["move"] in (f"shift (+{half}, +{half}) pixel", f"shift (-{half}, -{half}) pixel"):
+            return out("sampling", f"the image is the reference moved by half a stratum ({reg['move']} at {k} x {k} "
+                                   f"samples, {reg['ratio']:.0%} of the error left): the sample points sit off the "
+                                   f"strata's centres")
+        return out("camera", f"the image is the reference under one move of the whole picture ({reg['move']}: "
+                             f"{reg['ratio']:.0%} of the error left): the camera's rays")
     if bg and bg["failing"] > 0.2 and image["failing"] > 0.3 and not ev.get("components", {}).get("direct", {}).get("corr", 0) > 0.9:
         return out("camera", "nothing is where it should be, the background included: the camera's rays go elsewhere")
     d, rf, rr = (_comp(ev, c, failed) for c in ("direct", "reflection", "refraction"))
@@ -156,6 +166,12 @@ def diagnose_verdict(v: dict) -> Diagnosis:
         if on_edges > 0.5 and (not lit or lit["failing"] < 0.01):
             return out("sampling", f"{_pct(min(on_edges, 1))} of the failing pixels sit on edges, where the "
                                    f"sample points decide: they are not spread uniformly over the pixel")
+    if mode == "statistical" and all(c.endswith("bias_p") for c in (f"{c['region']} {c['metric']}"
+                                                                      for c in v["checks"] if not c["passed"])) \
+            and max((r["failing"] for r in regions.values()), default=0) < 0.001:
+        worst = min((c for c in v["checks"] if not c["passed"]), key=lambda c: c["value"])
+        return out("sampling", f"only the means are off ({worst['region']}: a bias no pixel shows on its own): the "
+                               f"samples are not spread uniformly over each pixel")
     if has_comps and d is None and (rf or rr):
         return _specular(rf, rr, materials, out)
     if not has_comps:  # regions only
@@ -178,12 +194,16 @@ def diagnose_verdict(v: dict) -> Diagnosis:
                 and hits.get("diffuse", {"failing": 0})["failing"] < 0.01):
             return out("intersection", f"only pixels that see a {k} first fail ({_pct(kinds[k]['failing'])} of "
                                        f"them); other shapes are right")
-    if "checker" in hits and hits["checker"]["failing"] > 0.5 and hits.get("diffuse", {"failing": 0})["failing"] < 0.01:
+    plain = hits.get("diffuse", {"failing": 0, "pixels": 0})
+    if "checker" in hits and hits["checker"]["failing"] > 0.5 and plain["pixels"] >= 100 and plain["failing"] < 0.01:
         return out("lambert", "only the checkerboard's pixels fail: its squares or its two albedos")
     if sh and sh["failing"] > 0.2 and (not lit or lit["failing"] < 0.05) and scene.get("ambient"):
         return out("ambient", f"only shadowed pixels fail ({_sign(sh['failing_bias'])}), where ambient light "
                               f"is all there is")
     if lit and lit["failing"] > 0.5 and abs(lit["failing_bias"]) > 0:
+        if lit["failing_bias"] < 0 and (lit.get("roughness") or 0) > 0.5:
+            return out("shadows", f"lit pixels go dark in a speckle ({_pct(lit['failing'])} of them, "
+                                  f"{lit['failing_bias']:+.0%}): shadow rays that hit the surface they start from")
         if lit["failing_bias"] < 0 and lit["failing"] < 0.9 and lit.get("corr", 1) < 0.98:
             return out("shadows", f"lit pixels go dark ({_pct(lit['failing'])} of them), not all: shadow rays "
                                   f"find occluders where there are none")
@@ -203,15 +223,20 @@ def diagnose_verdict(v: dict) -> Diagnosis:
 
 def _specular(rf, rr, materials, out) -> Diagnosis:
     if rr is not None:
-        if rf is not None and rf["bias"] * rr["bias"] < 0 and rr["corr"] > 0.95:
-            return out("fresnel", f"reflected light {_sign(rf['bias'])} and refracted light {_sign(rr['bias'])}, "
-                                  f"the refracted picture itself right: the split between them")
-        if rr["corr"] > 0.995 and abs(rr["bias"]) > 0.05:
+        # The refracted picture: kept (the weights are wrong) or not (the directions are). Measured: Snell's
+        # ratio inverted leaves a correlation of -0.15 to 0.18 with the reference; a constant Fresnel term
+        # 0.89 to 0.99.
+        if rr["corr"] < 0.8:
+            return out("refraction", f"the refracted picture is not the reference's (correlation {rr['corr']:.2f}): "
+                                     f"the refracted rays go elsewhere")
+        if rf is not None:
+            return out("fresnel", f"reflected light {_sign(rf['bias'])} ({rf['bias']:+.1%}) and refracted light "
+                                  f"{_sign(rr['bias'])} ({rr['bias']:+.1%}), the refracted picture itself right: "
+                                  f"the split between them")
+        if rr["corr"] > 0.995:
             return out("refraction", f"the refracted light is {_sign(rr['bias'])} by a constant factor "
-                                     f"({rr['bias']:+.0%}): the eta^2 radiance scaling")
-        if rr["corr"] > 0.98 and rf is None:
-            return out("fresnel", f"the refracted light is {_sign(rr['bias'])} where its picture is right: its weight")
-        return out("refraction", "the refracted picture differs from the reference's: the refracted rays go elsewhere")
+                                     f"({rr['bias']:+.0%}), its picture right: the eta^2 radiance scaling")
+        return out("fresnel", f"the refracted light is {_sign(rr['bias'])} where its picture is right: its weight")
     if "mirror" not in materials:
         return out("tir", f"inside glass, the reflected light is {_sign(rf['bias'])}, the refracted light right: "
                           f"rays that should reflect totally")
@@ -261,8 +286,9 @@ def diagnose_run(entries: list[dict]) -> Diagnosis:
     if step in ("fresnel", "refraction", "tir") and any("glass" not in f.get("materials", []) for f in feats.values()):
         if all({"mirror", "glass"} & set(f.get("materials", [])) for f in feats.values()):
             step, why = "mirror", "scenes with mirrors and no glass fail too: the reflection itself"
-    # Intersection: every failing scene has a kind of shape that no passing scene has.
-    if step in ("lambert", "shadows"):
+    # Intersection: every failing scene has a kind of shape that no passing scene has (whatever the scenes
+    # said one by one: a mesh's holes show as wrong refraction inside a glass mesh).
+    if True:
         kinds = set.intersection(*(set(f.get("shapes", [])) for f in feats.values()))
         for k in sorted(kinds):
             if pass_feats and all(k not in f.get("shapes", []) for f in pass_feats):

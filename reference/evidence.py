@@ -136,12 +136,37 @@ def shift(img: np.ndarray, ref: np.ndarray, fail: np.ndarray) -> dict | None:
     return {"dx": float(coef[0]), "dy": float(coef[1]), "scale": float(coef[2]), "explained": explained}
 
 
+def registration(img: np.ndarray, ref: np.ndarray) -> dict:
+    """Does the image match the reference moved as a whole (flipped, shifted by a fraction of a pixel, zoomed
+    about its centre) far better than as it is? The camera's signature. ``ratio``: the best move's error over
+    the error as it is (small: that move explains it)."""
+    from scipy import ndimage
+    L, T = _luma(ref), _luma(img)
+    h, w = L.shape
+    inner = (slice(8, h - 8), slice(8, w - 8))
+    raw = float(np.abs(T - L)[inner].mean())
+    if raw == 0:
+        return {"ratio": 1.0, "move": None}
+    cands = [("flip rows", L[::-1]), ("flip columns", L[:, ::-1])]
+    for dx, dy in ((0.5, 0), (-0.5, 0), (0, 0.5), (0, -0.5), (0.5, 0.5), (-0.5, -0.5), (1, 0), (-1, 0), (0, 1), (0, -1),
+                   (0.25, 0.25), (-0.25, -0.25), (0.125, 0.125), (-0.125, -0.125)):
+        cands.append((f"shift ({dx:+g}, {dy:+g}) pixel", ndimage.shift(L, (dy, dx), order=1, mode="nearest")))
+    c = np.array([(h - 1) / 2, (w - 1) / 2])
+    for z in (0.9, 0.95, 0.98, 0.99, 1.01, 1.02, 1.05, 1.1):
+        cands.append((f"zoom x{z:g}", ndimage.affine_transform(L, np.eye(2) / z, offset=c - c / z, order=1,
+                                                               mode="nearest")))
+    errs = [(float(np.abs(T - a)[inner].mean()), name) for name, a in cands]
+    best, move = min(errs)
+    return {"ratio": best / raw, "move": move}
+
+
 def gather(scene, img, ref_img, masks, fail, aovs, comps=None, ref_comps=None, comp_fail=None) -> dict:
     """Everything above for one verdict: ``fail`` is the image's failing-pixel map (exact mode: outside the
     range a correct tracer may give, ill-conditioned pixels included), ``comp_fail`` each component's."""
     out = {"regions": {n: plane(img, ref_img, fail, m) for n, m in masks.items() if m.any()},
            "first_hit": first_hits(scene, aovs, fail), "encoding": encoding(img, ref_img),
-           "shift": shift(img, ref_img, fail), "components": {}}
+           "shift": shift(img, ref_img, fail), "components": {},
+           "registration": registration(img, ref_img) if fail.mean() > 0.01 else None}
     for c, (cf, _) in (comp_fail or {}).items():
         cand, ref = np.asarray(comps[c]), ref_comps[c]
         support = (ref > 0).any(-1) | (cand > 0).any(-1)

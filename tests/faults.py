@@ -70,3 +70,57 @@ def command(where: str, fault: str) -> str:
 
 def pattern(mode: str) -> str:
     return "centers" if mode == "exact" else "jittered"
+
+# Faults the gate cannot see through the documented route: they move no pixel mean beyond the noise the
+# statistical test allows (tests/test_sampler.py catches them in the sample points themselves).
+UNSEEN = {
+    "core-correlated_jitter": "correlated axes keep every pixel's mean unbiased; tests/test_sampler.py fails it",
+}
+# Faults the diagnosis names wrongly today, each with the step it gives: kept visible (the test is strict
+# about them too, so a fix is noticed) and counted in the closing table.
+MISNAMED: dict[str, str | None] = {}
+
+
+def run_one(fault, out_root: Path, env=None):
+    """Gates one planted fault through ``python -m reports`` (every canonical scene): its results.json."""
+    import json
+    import os
+    import subprocess
+    name, where, flag, mode, step = fault
+    out = out_root / name
+    subprocess.run([PY, "-m", "reports", "--out", str(out), "--path-spp", "0", "--no-sweeps", "--pattern", pattern(mode),
+                    "--label", "fault", "--tracer-cmd", command(where, flag)], cwd=ROOT, capture_output=True,
+                   text=True, timeout=1800, env={**os.environ, **(env or {})})
+    return json.loads((out / "results.json").read_text())
+
+
+def table(out_root: Path, workers: int = 2, only=None, env=None) -> list[dict]:
+    """Every fault gated and diagnosed: one row each (name, step wanted, step named, failing scenes, headline)."""
+    from concurrent.futures import ThreadPoolExecutor
+    todo = [f for f in FAULTS if only is None or f[0] in only]
+    with ThreadPoolExecutor(workers) as ex:
+        results = list(ex.map(lambda f: run_one(f, out_root, env), todo))
+    rows = []
+    for f, r in zip(todo, results):
+        d = r.get("diagnosis") or {}
+        rows.append({"name": f[0], "where": f[1], "mode": f[3], "want": f[4], "got": d.get("step"),
+                     "held_back": f[0] in HELD_BACK, "headline": d.get("headline"),
+                     "failing": [s["name"] for s in r["scenes"] if not s["passed"]]})
+    return rows
+
+
+if __name__ == "__main__":  # python tests/faults.py OUT_DIR: the table, as markdown
+    import argparse
+    ap = argparse.ArgumentParser(description="Gate every planted fault and print the diagnosis table.")
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--only", nargs="*")
+    a = ap.parse_args()
+    rows = table(a.out, only=set(a.only) if a.only else None)
+    print("| fault | mode | held back | scenes failed | step wanted | headline | right |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['name']} | {r['mode']} | {'yes' if r['held_back'] else ''} | {', '.join(r['failing']) or 'none'} | "
+              f"{r['want']} | {r['headline'] or '-'} | {'yes' if r['got'] == r['want'] else 'NO'} |")
+    for held in (False, True):
+        part = [r for r in rows if r["held_back"] == held]
+        print(f"\n{'held back' if held else 'design'}: {sum(r['got'] == r['want'] for r in part)} of {len(part)} right")

@@ -60,3 +60,22 @@ def test_the_shift_estimate_finds_a_half_pixel_and_a_zoom():
     assert abs(abs(moved["dx"]) - 0.5) < 0.05 and abs(moved["dy"]) < 0.05 and moved["explained"] > 0.9
     zoom = evidence.shift(pic(0.0, 0.004), ref, np.ones(ref.shape[:2], bool))
     assert abs(abs(zoom["scale"]) - 0.004) < 0.001
+
+
+@pytest.mark.slow
+def test_every_planted_fault_is_diagnosed_as_its_step(tmp_path):
+    """tests/faults.py's table through the documented route: each fault named as the step it breaks; those
+    the gate cannot see (UNSEEN) pass every scene, those named wrongly today (MISNAMED) still get that step."""
+    import faults
+    rows = faults.table(tmp_path, env={"WHITTED_CACHE": str(tmp_path / "cache")})
+    problems = []
+    for r in rows:
+        if r["name"] in faults.UNSEEN:
+            ok = not r["failing"]
+        elif r["name"] in faults.MISNAMED:
+            ok = r["got"] == faults.MISNAMED[r["name"]]
+        else:
+            ok = r["got"] == r["want"] and r["failing"]
+        if not ok:
+            problems.append((r["name"], r["want"], r["got"], r["headline"]))
+    assert not problems, problems
