@@ -226,6 +226,9 @@ def _specular(rf, rr, materials, out) -> Diagnosis:
         # The refracted picture: kept (the weights are wrong) or not (the directions are). Measured: Snell's
         # ratio inverted leaves a correlation of -0.15 to 0.18 with the reference; a constant Fresnel term
         # 0.89 to 0.99.
+        if rr["to_black"] >= 0.95 and rr["bias"] < -0.9:
+            return out("tir", f"light that enters the glass vanishes ({_pct(rr['to_black'])} of the failing pixels go "
+                              f"black): the totally reflected ray inside it is dropped")
         if rr["corr"] < 0.8:
             return out("refraction", f"the refracted picture is not the reference's (correlation {rr['corr']:.2f}): "
                                      f"the refracted rays go elsewhere")
@@ -272,6 +275,10 @@ def diagnose_run(entries: list[dict]) -> Diagnosis:
     if step in ("shadows", "lambert") and all(f.get("ambient") for f in feats.values()) and \
             any(not f.get("ambient") for f in pass_feats):
         step, why = "ambient", "only the scenes with ambient light fail, and there the shadows most"
+    # The depth limit: a scene says so (reflections cut to black, or lit where the reference is black), and a
+    # mirror scene whose trees are shallow passes: the others' small differences are the same cut, deep in glass.
+    if any(d.step == "depth" for _, _, d in per) and any("mirror" in f.get("materials", []) for f in pass_feats):
+        step, why = "depth", next(d.why for _, _, d in per if d.step == "depth")
     # Depth or mirror: a mirror scene passes while another fails.
     if step == "mirror":
         shallow = [f for f in pass_feats if "mirror" in f.get("materials", [])]

@@ -7,7 +7,11 @@
 - ``lit_diffuse``: every sample's first hit is diffuse, no light is blocked, no specular ray was traced.
 - ``edges``: silhouette pixels whose samples hit different shapes (the shape AOV has a non-zero variance),
   grown by one pixel; that is where sub-pixel sample placement matters most.
-- ``background``: every sample missed.
+- ``background``: every sample missed, in the pixel and in its four neighbours. The exact reference's
+  samples are the pixel's k x k centres; a jittered sample may fall anywhere in the pixel, so a pixel next to
+  a silhouette takes some of the surface's light in statistical mode (cornell_box with the shadow rays not
+  limited to the light: all of the background's bias, -0.041, sat in the 384 of its 8064 pixels that touch
+  the walls; the 7680 others were exact).
 - ``image``: every pixel.
 Regions overlap (glass pixels are in both reflection and refraction).
 """
@@ -49,7 +53,8 @@ def regions(aovs: dict[str, np.ndarray], n_lights: int | None = None) -> dict[st
     out["shadow"] = occ_any
     out["lit_diffuse"] = (aovs["diffuse"] >= 1 - 1e-6) & ~occ_any & ~out["reflection"] & ~out["refraction"] & ~edges
     out["edges"] = edges
-    out["background"] = (shape == 0) & (shape2 == 0)
+    missed = (shape == 0) & (shape2 == 0)
+    out["background"] = missed & ~_grow(~missed)
     if len(per_light) > 1:
         out.update(per_light)
     return out

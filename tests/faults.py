@@ -25,7 +25,8 @@ FAULTS = [
     ("core-snell_inverted", "core", "snell_inverted", "exact", "refraction"),
     ("core-reflection_tilt", "core", "reflection_tilt", "exact", "mirror"),
     ("core-shadow_no_offset", "core", "shadow_no_offset", "exact", "shadows"),
-    ("core-frustum_drop_leaf", "core", "frustum_drop_leaf", "exact", "intersection"),
+    # camera packets walk frustum lists only when a pixel's samples fill whole 16-lane packets: at 16 spp
+    ("core-frustum_drop_leaf", "core", "frustum_drop_leaf", "statistical", "intersection"),
     ("core-snell_inverted-stat", "core", "snell_inverted", "statistical", "refraction"),
     ("ex-half_pixel", "example", "half_pixel", "exact", "camera"),
     ("ex-fov_wide", "example", "fov_wide", "exact", "camera"),
@@ -75,6 +76,8 @@ def pattern(mode: str) -> str:
 # statistical test allows (tests/test_sampler.py catches them in the sample points themselves).
 UNSEEN = {
     "core-correlated_jitter": "correlated axes keep every pixel's mean unbiased; tests/test_sampler.py fails it",
+    "ex-no_eta2": "with the camera and the lights outside closed glass, entering's 1 / eta^2 and leaving's eta^2 "
+                  "cancel on every path of the canonical scenes",
 }
 # Faults the diagnosis names wrongly today, each with the step it gives: kept visible (the test is strict
 # about them too, so a fix is noticed) and counted in the closing table.

@@ -79,3 +79,20 @@ def test_every_planted_fault_is_diagnosed_as_its_step(tmp_path):
         if not ok:
             problems.append((r["name"], r["want"], r["got"], r["headline"]))
     assert not problems, problems
+
+
+@pytest.mark.parametrize("pattern", ["centers", "jittered"])
+def test_shadow_rays_past_the_light_are_the_shadow_step_and_leave_the_background_alone(pattern, tmp_path):
+    """The worked example with shadow rays not limited to the light's distance fails only cornell_box (the
+    ceiling beyond its light blocks it), headlined as the shadow step; its background, right, passes in both
+    modes (in statistical mode a background pixel next to a wall once took the wall's jittered samples)."""
+    from test_external import NUMPY, main_job
+    r, results = main_job(tmp_path, NUMPY + " --fault shadow_unbounded", "--pattern", pattern,
+                          scenes_=[ROOT / "scenes/canonical/cornell_box.toml", ROOT / "scenes/canonical/hard_shadow.toml"])
+    assert r.returncode == 1
+    cb, hs = results["scenes"]
+    v = cb["verdicts"]["exact" if pattern == "centers" else "statistical"]
+    assert not cb["passed"] and hs["passed"]
+    assert v["diagnosis"]["step"] == "shadows" and results["diagnosis"]["step"] == "shadows"
+    assert not any(c["region"] == "background" and not c["passed"] for c in v["checks"])
+    assert r.stdout.lstrip().startswith("most likely wrong: shadow rays")
