@@ -200,6 +200,17 @@ def diagnose_verdict(v: dict) -> Diagnosis:
     if sh and sh["failing"] > 0.2 and (not lit or lit["failing"] < 0.05) and scene.get("ambient"):
         return out("ambient", f"only shadowed pixels fail ({_sign(sh['failing_bias'])}), where ambient light "
                               f"is all there is")
+    if lit and lit["failing"] > 0.5 and abs(lit["failing_bias"]) < 0.01 and reg and reg["ratio"] < 1:
+        # Nearly every lit pixel off by a fraction of a percent, both ways: a smooth picture sampled at other
+        # points (measured: the strata's corners for their centres move lit pixels by -0.5 % to +0.5 %, a
+        # Lambert fault by 17 % or more), and the best move of the whole picture says how far.
+        k = max(1, round(spp ** 0.5))
+        half = f"{0.5 / k:g}"
+        if mode == "exact" and k > 1 and reg["move"] in (f"shift (+{half}, +{half}) pixel", f"shift (-{half}, -{half}) pixel"):
+            return out("sampling", f"lit pixels are off by a fraction of a percent, as if sampled elsewhere, and the "
+                                   f"picture fits best moved by half a stratum ({reg['move']}): the sample points")
+        return out("camera", f"lit pixels are off by a fraction of a percent, as if sampled elsewhere (the picture "
+                             f"fits best after {reg['move']}): the camera's rays")
     if lit and lit["failing"] > 0.5 and abs(lit["failing_bias"]) > 0:
         if lit["failing_bias"] < 0 and (lit.get("roughness") or 0) > 0.5:
             return out("shadows", f"lit pixels go dark in a speckle ({_pct(lit['failing'])} of them, "

@@ -237,9 +237,8 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
                        mismatched_on_edges=int((bad & edges).sum()))
         # Well-conditioned pixels must agree; the ill-conditioned ones (reference.conditioning) that do not
         # (a tracer's samples may follow different choices, a mix no single render shows) are counted and
-        # bounded. The mask's own size is a property of
-        # the reference, not of the tracer: it is reported here and held to its cap where references are
-        # made (tests/test_reference.py), never failed against a tracer.
+        # bounded. The mask's own size is a property of the reference, not of the tracer: it is reported
+        # here and held to its cap where references are made (tests/test_reference.py).
         frac = float(well_bad.sum() / n_px)
         checks.append(Check("image", "mismatch_fraction", frac, t["max_mismatch_fraction"], "<=",
                             frac <= t["max_mismatch_fraction"]))
@@ -319,8 +318,8 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
             checks.append(Check(name, "bias_p", b.p, bias_alpha, ">=", b.p >= bias_alpha))
 
     comp_fail: dict = {}
-    components = _component_checks(scene, candidate, reference, mode, t, checks, summary, ill, n_gated=None if mode == "exact" else len(gated) + 1,
-                                   fail_maps=comp_fail)
+    components = _component_checks(scene, candidate, reference, mode, t, checks, summary, ill,
+                                   n_gated=None if mode == "exact" else len(gated) + 1, fail_maps=comp_fail)
     # How it fails (reference/evidence.py): what the diagnosis reasons over.
     summary["evidence"] = E.gather(scene, img, ref_img, masks, bad if mode == "exact" else fail_map, reference.aovs,
                                    candidate.components, _reference_components(reference, mode), comp_fail)

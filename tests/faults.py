@@ -80,8 +80,13 @@ UNSEEN = {
                   "cancel on every path of the canonical scenes",
 }
 # Faults the diagnosis names wrongly today, each with the step it gives: kept visible (the test is strict
-# about them too, so a fix is noticed) and counted in the closing table.
-MISNAMED: dict[str, str | None] = {}
+# about them too, so a fix is noticed). All four are held back: the rules were not made from them.
+MISNAMED: dict[str, str | None] = {
+    "core-frustum_drop_leaf": "lambert",  # holes in the knot at 16 spp read as lit pixels too bright
+    "ex-rect_wide": "mirror",  # wider rectangles show first in what the mirrors see
+    "ex-no_falloff": "encoding",  # light without 1/r^2 fits one curve of the reference's values
+    "ex-tir_half": "fresnel",  # half of the totally reflected light: a weight, as Fresnel's are
+}
 
 
 def run_one(fault, out_root: Path, env=None):
