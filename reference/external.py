@@ -244,17 +244,3 @@ def read_components(path: Path, scene) -> dict | None:
     if unknown and not out:
         return None  # other layers (a renderer's own AOVs) are not ours to judge
     return out or None
-
-
-def diagnose(image: np.ndarray, reference: np.ndarray) -> str | None:
-    """A likely cause of a failed comparison that a pixel metric cannot name: an sRGB-encoded image."""
-    from scenes.images import srgb_decode, srgb_encode
-    ref = reference.astype(np.float64)
-    img = image.astype(np.float64)
-    raw = np.abs(img - ref).mean()
-    encoded = np.abs(img - srgb_encode(ref) / 255.0).mean()  # the image is the reference, encoded
-    decoded = np.abs(srgb_decode(np.clip(img, 0, 1)) - ref).mean()  # or encoded radiance
-    if raw > 0 and min(encoded, decoded) < 0.2 * raw:
-        return ("the image looks sRGB-encoded (gamma applied): it matches the reference far better after "
-                "decoding; write linear radiance")
-    return None

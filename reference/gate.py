@@ -265,13 +265,16 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         # (reference/conditioning.py): their expected value does too (glass_prism with a t_min of 1e-4 along
         # the ray: the refracted light's mean moves by more than 1024 samples' noise). They are left out of
         # the pass fractions and bias tests, as exact mode leaves them out of its agreement.
-        ill = reference.conditioning.ill if reference.conditioning is not None else np.zeros(img.shape[:2], bool)
+        # Only the choices count here (the ray-start rule, the cutoff): where on an edge a sample falls is
+        # no choice for jittered samples, which land on an edge with probability 0.
+        cond = reference.conditioning
+        ill = (cond.offset | cond.cutoff) if cond is not None else np.zeros(img.shape[:2], bool)
         gated_px = ~ill
         # A region's mean may move by as much as those choices move its pixels at the exact centres, on
         # average (glass_prism with a fixed 1e-3 offset: the refracted light's mean by -1.0e-4, where the
         # choices move it by 4.8e-4 on average): the bias test asks only about the excess.
-        reach = {p: np.maximum(-reference.conditioning.below[p], reference.conditioning.above[p]).mean(-1)
-                 for p in reference.conditioning.below} if reference.conditioning is not None else {}
+        reach = {p: np.where(ill, np.maximum(-cond.below[p], cond.above[p]).mean(-1), 0.0)
+                 for p in cond.below} if cond is not None else {}
         summary.update(test=pt.test, alpha_pixel=pt.alpha_pixel, pass_fraction=pt.pass_fraction(gated_px),
                        failed_pixels=int((~pt.passed & gated_px).sum()), ill_conditioned_pixels=int(ill.sum()))
         checks.append(Check("image", "pass_fraction", pt.pass_fraction(gated_px), t["min_pass_fraction"], ">=",
@@ -463,7 +466,7 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
                                   alpha=t["alpha"])
             fail_maps[c] = (~pt.passed & gated_support, err)
             cond = reference.conditioning
-            allow = float(np.maximum(-cond.below[c], cond.above[c]).mean(-1)[support].mean()) \
+            allow = float(np.where(ill, np.maximum(-cond.below[c], cond.above[c]).mean(-1), 0.0)[support].mean()) \
                 if cond is not None and c in cond.below else 0.0
             b = S.region_bias(cand, cand_var, ref, ref_var, support, allow)
             pf = pt.pass_fraction(gated_support) if gated_support.any() else 1.0

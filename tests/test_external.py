@@ -209,9 +209,10 @@ def test_an_srgb_encoded_image_is_named_as_such(tmp_path):
     t = external.Tracer(BAD.replace("{mode}", "srgb"), pattern="centers")
     img, _ = t.render(scene, tmp_path, spp=4)
     ref = cache.exact_reference(scene, 4)
-    assert not gate.evaluate(scene, gate.Candidate(img, 4), ref, mode="exact").passed
-    assert "sRGB-encoded" in external.diagnose(img, ref.exact)
-    assert external.diagnose(ref.exact * 1.01, ref.exact) is None
+    v = gate.evaluate(scene, gate.Candidate(img, 4), ref, mode="exact")
+    assert not v.passed and v.diagnosis().step == "encoding" and "sRGB-encoded" in v.diagnosis().why
+    from reference import evidence
+    assert not evidence.encoding(ref.exact * 1.01, ref.exact)["srgb"]
 
 
 def test_bad_tracers_fail_their_scenes_and_the_report_is_still_written(tmp_path):

@@ -61,17 +61,14 @@ def check(scene, candidate, mode, artifacts=True):
 def gate_external(t, scene, mode, out=OUT):
     """Gates an external tracer (reference.external.Tracer) on one scene: the same route as the main job."""
     from reports.build import external_candidate
-    from reference.external import TracerError, diagnose
+    from reference.external import TracerError
     try:
         cand, _, ref = external_candidate(t, scene, mode, out / scene.name / t.label / mode)
     except TracerError as exc:
         pytest.fail(f"{scene.name} ({mode}): {t.label}: {exc}", pytrace=False)
     v = gate.evaluate(scene, cand, ref, mode=mode)
-    if not v.passed:
+    if not v.passed:  # the message's first line is the diagnosis (an sRGB-encoded image among them)
         v = gate.evaluate(scene, cand, ref, mode=mode, artifacts_dir=out / scene.name / t.label / mode)
-        note = diagnose(cand.image, ref.exact if mode == "exact" else ref.converged)
-        if note:
-            v.checks.append(gate.Check("image", note, 0.0, 0.0, "<=", False))
     return v
 
 
@@ -143,7 +140,10 @@ def test_gate_fails_on_a_planted_fault_and_names_the_region(name, scene_name, ma
     assert not v.passed, f"{name}: the gate passed a wrong image\n{v.message()}"
     failed = {c.region for c in v.failures}
     if region is None:
-        assert len(failed) >= 2, f"{name}: expected several regions to fail, got {sorted(failed)}\n{v.message()}"
+        # Several regions in exact mode. In statistical mode the camera shift fails lit_diffuse alone since the
+        # background stopped holding the pixels next to a surface (their jittered samples see it, shifted or not).
+        want = 2 if mode == "exact" else 1
+        assert len(failed) >= want, f"{name}: expected several regions to fail, got {sorted(failed)}\n{v.message()}"
         region = sorted(failed)[0]
     assert region in failed, f"{name}: expected the {region} region to fail, got {sorted(failed)}\n{v.message()}"
     msg = v.message()

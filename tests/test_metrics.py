@@ -128,5 +128,11 @@ def test_regions_from_aovs():
     assert m["reflection"][:, 6:].all() and not m["reflection"][:, :6].any()
     assert m["edges"][:, 4:7].all() and not m["edges"][:, :4].any()
     assert not (m["lit_diffuse"] & m["shadow"]).any() and m["lit_diffuse"][3:, :4].all()
-    assert m["background"].sum() == h  # column 4: every sample missed
+    # column 4: every sample missed, but it touches surfaces on both sides, which a jittered sample there can
+    # hit: no background pixel; in a wider band only the pixels whose neighbours missed too
+    assert not m["background"].any()
+    aov["shape"][:, 4:6], aov["shape2"][:, 4:6] = 0, 0
+    aov["shape"][:, 6:7], aov["shape2"][:, 6:7] = 0, 0
+    wide = R.regions(aov)["background"]
+    assert wide[:, 5].all() and wide.sum() == h
     assert R.iou(m["shadow"], m["shadow"]) == 1.0 and R.iou(m["shadow"], ~m["shadow"]) == 0.0
