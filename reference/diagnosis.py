@@ -306,11 +306,10 @@ def diagnose_run(entries: list[dict]) -> Diagnosis:
             step, why = "mirror", "scenes with mirrors and no glass fail too: the reflection itself"
     # Intersection: every failing scene has a kind of shape that no passing scene has (whatever the scenes
     # said one by one: a mesh's holes show as wrong refraction inside a glass mesh).
-    if True:
-        kinds = set.intersection(*(set(f.get("shapes", [])) for f in feats.values()))
-        for k in sorted(kinds):
-            if pass_feats and all(k not in f.get("shapes", []) for f in pass_feats):
-                step, why = "intersection", f"only the scenes with a {k} fail"
+    kinds = set.intersection(*(set(f.get("shapes", [])) for f in feats.values()))
+    for k in sorted(kinds):
+        if pass_feats and all(k not in f.get("shapes", []) for f in pass_feats):
+            step, why = "intersection", f"only the scenes with a {k} fail"
     if len(failing_scenes) > 1:
         extra.append(f"fails in {', '.join(failing_scenes)}; passes in {len(entries) - len(failing_scenes)} other scenes")
     first = next(d for _, _, d in per if d.step == step) if any(d.step == step for _, _, d in per) else per[0][2]

@@ -47,7 +47,7 @@ def test_a_correct_tracers_tree_agrees_with_the_reference(name, aov, tmp_path):
 
 
 def test_the_examples_trees_follow_the_schema(tmp_path):
-    jsonschema = pytest.importorskip("jsonschema")  # a test extra: pip install whitted-suite[test]
+    import jsonschema  # the test extra (whitted-suite[test])
     schema = json.loads((ROOT / "scenes/raytree.schema.json").read_text())
     scene = scenes.load(ROOT / "scenes/canonical/whitted_1980.toml")
     (x, y), = pixels_of(scene, "refr", 1)
