@@ -86,6 +86,13 @@ def _region(ev: dict, *names) -> dict | None:
     return None
 
 
+def _half_stratum(move: str | None, spp: int, mode: str) -> bool:
+    """Is a registration's best move (evidence.registration) the sample points off by half a stratum?"""
+    k = max(1, round(spp ** 0.5))
+    half = f"{0.5 / k:g}"
+    return mode == "exact" and k > 1 and move in (f"shift (+{half}, +{half}) pixel", f"shift (-{half}, -{half}) pixel")
+
+
 def _shift_says(ev: dict, spp: int) -> tuple[str, str] | None:
     """camera or sampling, when the failing pixels are the reference moved by a fraction of a pixel."""
     s = ev.get("shift")
@@ -140,8 +147,7 @@ def diagnose_verdict(v: dict) -> Diagnosis:
     reg = ev.get("registration")
     if reg and reg["ratio"] < 0.5 and reg["move"]:
         k = max(1, round(spp ** 0.5))
-        half = f"{0.5 / k:+g}".lstrip("+")
-        if mode == "exact" and k > 1 and reg["move"] in (f"shift (+{half}, +{half}) pixel", f"shift (-{half}, -{half}) pixel"):
+        if _half_stratum(reg["move"], spp, mode):
             return out("sampling", f"the image is the reference moved by half a stratum ({reg['move']} at {k} x {k} "
                                    f"samples, {reg['ratio']:.0%} of the error left): the sample points sit off the "
                                    f"strata's centres")
@@ -204,9 +210,7 @@ def diagnose_verdict(v: dict) -> Diagnosis:
         # Nearly every lit pixel off by a fraction of a percent, both ways: a smooth picture sampled at other
         # points (measured: the strata's corners for their centres move lit pixels by -0.5 % to +0.5 %, a
         # Lambert fault by 17 % or more), and the best move of the whole picture says how far.
-        k = max(1, round(spp ** 0.5))
-        half = f"{0.5 / k:g}"
-        if mode == "exact" and k > 1 and reg["move"] in (f"shift (+{half}, +{half}) pixel", f"shift (-{half}, -{half}) pixel"):
+        if _half_stratum(reg["move"], spp, mode):
             return out("sampling", f"lit pixels are off by a fraction of a percent, as if sampled elsewhere, and the "
                                    f"picture fits best moved by half a stratum ({reg['move']}): the sample points")
         return out("camera", f"lit pixels are off by a fraction of a percent, as if sampled elsewhere (the picture "

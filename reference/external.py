@@ -162,14 +162,10 @@ class Tracer:
                                        width=scene.camera.width, height=scene.camera.height)
         self._call(cmd)
         try:
-            t = usertree.read(out, scene)
+            return usertree.with_point(usertree.read(out, scene), scene, x, y, sample, spp, self.effective_pattern,
+                                       out.name)
         except usertree.TreeError as exc:
             raise TracerError(str(exc).replace(str(out), out.name)) from None
-        if t["point"] is None:
-            if self.effective_pattern != "centers":
-                raise TracerError(f"{out.name}: point: a jittered tracer's tree must give its raster point")
-            t["point"] = usertree.sample_point(scene, x, y, sample, spp)
-        return t
 
 
 def check_tree_command(command: str) -> None:

@@ -141,6 +141,15 @@ def read(path, scene) -> dict:
     return normalise(data, scene, p.name)
 
 
+def with_point(tree: dict, scene, x: int, y: int, sample: int, spp: int, pattern: str, name: str = "tree") -> dict:
+    """``tree`` with its raster point: its own, or the centres' for that sample (a jittered tree must give one)."""
+    if tree["point"] is None:
+        if pattern != "centers":
+            raise TreeError(f"{name}: point: a jittered tracer's tree must give its raster point")
+        tree["point"] = sample_point(scene, x, y, sample, spp)
+    return tree
+
+
 def sample_point(scene, x: int, y: int, sample: int, spp: int) -> tuple[float, float]:
     """The raster point of a centres sample (SPEC.md, section 1): index b k + a at ((a + 0.5) / k, (b + 0.5) / k)."""
     k = round(spp ** 0.5)

@@ -323,7 +323,6 @@ def explain_yours(scene, x: int, y: int, tracer, folder, *, spp: int, sample: in
     """Another tracer's own tree (its --tree-cmd, reference.usertree) against the reference's, at the raster
     point that tracer traced. ``sample=None`` tries the pixel's samples in order (at most ``tries``) and keeps
     the first whose trees part, else the first."""
-    from reference.raytree import ray_trees
     pattern = tracer.effective_pattern
     w, h = scene.camera.width, scene.camera.height
     for name, v, hi in (("X", x, w), ("Y", y, h)):
@@ -336,16 +335,21 @@ def explain_yours(scene, x: int, y: int, tracer, folder, *, spp: int, sample: in
     first = None
     for i in samples:
         yours = tracer.tree(scene, Path(folder), x=x, y=y, sample=i, spp=spp)
-        ref = ray_trees(scene, [yours["point"]])[0]
-        cmp = compare(yours, ref)
-        res = jsonable({"scene": scene.name, "pixel": [x, y], "sample": i, "spp": spp, "pattern": pattern, "seed": 0,
-                        "point": list(yours["point"]), "tracer": yours, "reference": ref, "renderer": tracer.label,
-                        "chosen": "given" if sample is not None else "first that parts",
-                        "conditioning": _pixel_conditioning(cond, x, y), **cmp})
+        res = _against_reference(scene, x, y, i, spp, pattern, yours, tracer.label,
+                                 "given" if sample is not None else "first that parts", cond)
         first = first or res
-        if cmp["first_divergence"] is not None:
+        if res["first_divergence"] is not None:
             return res
     return first
+
+
+def _against_reference(scene, x, y, sample, spp, pattern, yours, label, chosen, cond) -> dict:
+    """Another tracer's tree of one sample beside the reference's at the same raster point, compared."""
+    from reference.raytree import ray_trees
+    ref = ray_trees(scene, [yours["point"]])[0]
+    return jsonable({"scene": scene.name, "pixel": [x, y], "sample": sample, "spp": spp, "pattern": pattern,
+                     "seed": 0, "point": list(yours["point"]), "tracer": yours, "reference": ref, "renderer": label,
+                     "chosen": chosen, "conditioning": _pixel_conditioning(cond, x, y), **compare(yours, ref)})
 
 
 def _conditioning(scene, spp: int, pattern: str):
@@ -517,19 +521,11 @@ def main(argv=None) -> int:
             if args.sample is None:
                 print("--tree: give the tree's --sample too", file=sys.stderr)
                 return 2
-            from reference.raytree import ray_trees
-            yours = usertree.read(args.tree, scene)
-            if yours["point"] is None:
-                if scene.render.pattern != "centers":
-                    raise usertree.TreeError(f"{args.tree}: point: a jittered sample's tree must give its raster point")
-                yours["point"] = usertree.sample_point(scene, args.x, args.y, args.sample, scene.render.spp)
-            ref = ray_trees(scene, [yours["point"]])[0]
-            res = jsonable({"scene": scene.name, "pixel": [args.x, args.y], "sample": args.sample,
-                            "spp": scene.render.spp, "pattern": scene.render.pattern, "seed": args.seed,
-                            "point": list(yours["point"]), "tracer": yours, "reference": ref, "renderer": "yours",
-                            "chosen": "given", "conditioning": _pixel_conditioning(
-                                _conditioning(scene, scene.render.spp, scene.render.pattern), args.x, args.y),
-                            **compare(yours, ref)})
+            st = scene.render
+            yours = usertree.with_point(usertree.read(args.tree, scene), scene, args.x, args.y, args.sample, st.spp,
+                                        st.pattern, args.tree)
+            res = _against_reference(scene, args.x, args.y, args.sample, st.spp, st.pattern, yours, "yours", "given",
+                                     _conditioning(scene, st.spp, st.pattern))
         else:
             res = explain(scene, args.x, args.y, sample=args.sample, seed=args.seed, faults=faults,
                           with_tracer=not args.reference_only)
