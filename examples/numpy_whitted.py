@@ -59,7 +59,19 @@ FAULTS = ("half_pixel", "fov_wide", "flip_y",  # camera and ray generation
           "tir_dropped", "tir_half",  # total internal reflection
           "depth_short", "depth_long",  # the depth limit
           "centers_corner", "jitter_half",  # the sample pattern
-          "srgb_output", "bgr_channels")  # output encoding and channels
+          "srgb_output", "bgr_channels",  # output encoding and channels
+          # A second set, written after the diagnosis's rules (tests/faults.py's HELD_BACK)
+          "flip_x", "aspect_ignored", "sphere_near_only", "triangle_culled", "albedo_grey", "shadow_first_light",
+          "shadow_unit_tmax", "reflect_sign", "mirror_plus_diffuse", "refract_normal_unflipped", "fresnel_swapped",
+          "tir_refracts", "depth_background", "jitter_shared", "gamma_22", "clamp_output",
+          # A third set, written after the rules' second round
+          "pixel_y_offset", "rect_v_ignored", "sphere_radius_squared", "checker_scale_double", "ambient_squared",
+          "shadow_ignores_spheres", "reflect_about_up", "refract_cos_signed", "fresnel_rp_only", "tir_early",
+          "depth_mirror_only", "centers_jittered", "jitter_one_stratum", "luma_only",
+          # A fourth set, written after the rules' third round
+          "eye_shifted", "rect_u_half", "albedo_squared", "shadow_light_offset", "mirror_reflectance_half",
+          "refract_eta_squared", "fresnel_no_square", "depth_off_by_two", "jitter_x_only", "gamma_18",
+          "ambient_times_two")
 FAULT = set()
 
 
@@ -94,7 +106,7 @@ def dot(a, b):
 def hit_sphere(o, d, center, radius):
     oc = o - center
     b = dot(oc, d)
-    c = dot(oc, oc) - radius * radius
+    c = dot(oc, oc) - (radius if "sphere_radius_squared" in FAULT else radius * radius)
     disc = b * b - c
     t = np.full(len(o), np.inf)
     ok = disc >= 0
@@ -102,6 +114,8 @@ def hit_sphere(o, d, center, radius):
     t0, t1 = -b - s, -b + s
     if "sphere_far_root" in FAULT:
         return np.where(ok & (t1 > 0), t1, np.inf)
+    if "sphere_near_only" in FAULT:  # the near root alone: a ray from inside misses
+        return np.where(ok & (t0 > 0), t0, np.inf)
     t = np.where(ok & (t0 > 0), t0, np.where(ok & (t1 > 0), t1, np.inf))
     return t
 
@@ -116,7 +130,9 @@ def hit_rectangle(o, d, rect):
     hu, hv = rect["half_size"]
     if "rect_wide" in FAULT:  # the size taken for the half size along u
         hu = 2 * hu
-    inside = (np.abs(a) <= hu) & (np.abs(b) <= hv) & (t > 0) & np.isfinite(t)
+    if "rect_u_half" in FAULT:  # the half size halved again
+        hu = hu / 2
+    inside = (np.abs(a) <= hu) & ((np.abs(b) <= hv) | ("rect_v_ignored" in FAULT)) & (t > 0) & np.isfinite(t)
     return np.where(inside, t, np.inf)
 
 
@@ -186,7 +202,7 @@ class MeshBVH:
             qv = np.cross(tv, e1)
             w = np.einsum("rtk,rtk->rt", rd, qv) * inv_det
             t = np.einsum("rtk,rtk->rt", e2, qv) * inv_det
-        ok = (det != 0) & (u >= 0) & (w >= 0) & (u + w <= 1) & (t > 0)
+        ok = (det > 0 if "triangle_culled" in FAULT else det != 0) & (u >= 0) & (w >= 0) & (u + w <= 1) & (t > 0)
         t = np.where(ok, t, np.inf)
         k = np.argmin(t, axis=1)
         tk = t[np.arange(len(rays)), k]
@@ -229,7 +245,11 @@ class Scene:
         return t, shape, normal
 
     def occluded(self, o, d, dist):
-        t, _, _ = self.intersect(o, d, tmax=dist)
+        t, shape, _ = self.intersect(o, d, tmax=dist)
+        if "shadow_ignores_spheres" in FAULT:  # the shadow test written for planes and meshes alone
+            blocked = (t < dist) & np.array([self.shapes[i]["type"] != "sphere" if i >= 0 else False for i in shape],
+                                            dtype=bool)
+            return blocked
         return t < dist
 
 
@@ -244,14 +264,21 @@ def albedo_at(scene, shape_idx, p):
         m = scene.materials[s["material"]]
         if m["type"] == "diffuse":
             out[sel] = m["albedo"]
+        elif m["type"] == "mirror":  # mirror_plus_diffuse only
+            out[sel] = m["reflectance"]
         else:
             q = p[sel] - np.array(s["center"])
             a = q @ np.array(s["u"]) + s["half_size"][0]
             b = q @ np.array(s["v"]) + s["half_size"][1]
-            odd = (np.floor(a / m["square"]) + np.floor(b / m["square"])) % 2 == 1
+            sq = m["square"] * (2.0 if "checker_scale_double" in FAULT else 1.0)
+            odd = (np.floor(a / sq) + np.floor(b / sq)) % 2 == 1
             if "checker_swapped" in FAULT:
                 odd = ~odd
             out[sel] = np.where(odd[:, None], m["albedo1"], m["albedo0"])
+    if "albedo_grey" in FAULT:  # one number per albedo, its colour lost
+        out = np.repeat(out.mean(1, keepdims=True), 3, 1)
+    if "albedo_squared" in FAULT:  # the albedo applied twice
+        out = out * out
     return out
 
 
@@ -286,6 +313,10 @@ class Recorder:
 def direct_light(scene, p, nf, albedo, weight, lights, ambient, rec=None, nid=None):
     """Ambient plus every light through its shadow ray, for diffuse hits p with normals nf facing the viewer."""
     amb = albedo * ambient * (0.0 if "ambient_missing" in FAULT else 1.0)
+    if "ambient_squared" in FAULT:
+        amb = albedo * ambient * ambient
+    if "ambient_times_two" in FAULT:  # added once per side of the surface
+        amb = 2 * albedo * ambient
     L = amb
     unlit = np.ones(len(p), bool)
     # The light's geometry (cos, r^2) is that of the hit point itself; only the shadow ray starts off the
@@ -304,12 +335,16 @@ def direct_light(scene, p, nf, albedo, weight, lights, ambient, rec=None, nid=No
             origin = origin + nf * 0.05  # starts far off the surface
         if light["type"] == "point":
             shadow_to = np.array(light["position"]) - origin
+            if "shadow_light_offset" in FAULT:  # aimed at a point 0.1 beside the light
+                shadow_to = shadow_to + np.array([0.1, 0.0, 0.0])
             shadow_dist = np.linalg.norm(shadow_to, axis=1)
             shadow_d = shadow_to / shadow_dist[:, None]
             if OPT.shadow_short:
                 shadow_dist = shadow_dist - offset(p)[:, 0]
             if "shadow_unbounded" in FAULT:  # anything beyond the light blocks it too
                 shadow_dist = np.full(len(p), np.inf)
+            if "shadow_unit_tmax" in FAULT:  # t < 1 kept from an unnormalised direction
+                shadow_dist = np.ones(len(p))
         else:
             shadow_d, shadow_dist = l, np.full(len(p), np.inf)
         cos = dot(nf, l)
@@ -317,6 +352,10 @@ def direct_light(scene, p, nf, albedo, weight, lights, ambient, rec=None, nid=No
         lit = facing.copy()
         if "no_shadows" not in FAULT:
             lit[facing] = ~scene.occluded(origin[facing], shadow_d[facing], shadow_dist[facing])
+        if "shadow_first_light" in FAULT:  # the first light's shadow test reused for the others
+            if k_light == 0:
+                first_blocked = facing & ~lit
+            lit = facing & ~first_blocked
         unlit &= ~lit
         brdf = albedo if "albedo_no_pi" in FAULT else albedo / np.pi
         term = np.where(lit[:, None], brdf * power * (1.0 if "no_cosine" in FAULT else cos[:, None]), 0)
@@ -354,6 +393,9 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
         if k * k != spp:
             raise SystemExit(f"--spp {spp}: the centers pattern needs a perfect square")
         fx, fy = ((s % k) + 0.5) / k, ((s // k) + 0.5) / k
+        if "centers_jittered" in FAULT:  # the jittered points drawn for the centres too
+            jit = np.random.default_rng(seed).random((2, spp))
+            fx, fy = ((s % k) + jit[0]) / k, ((s // k) + jit[1]) / k
         if "centers_corner" in FAULT:  # the strata's corners, not their centres
             fx, fy = (s % k) / k, (s // k) / k
         px = (i[:, None] + fx[None]).ravel()
@@ -361,10 +403,16 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
     else:
         rng = np.random.default_rng(seed)
         u = rng.random((W * H, spp, 2))
+        if "jitter_x_only" in FAULT:  # jittered across, the stratum's centre down
+            u[..., 1] = 0.5
+        if "jitter_shared" in FAULT:  # one pixel's offsets drawn for all
+            u = np.broadcast_to(u[:1], u.shape)
         if "jitter_half" in FAULT:  # jitter over half of each stratum
             u = u * 0.5
-        if k * k == spp:  # one point in each of k x k strata
+        if k * k == spp and "jitter_one_stratum" not in FAULT:  # one point in each of k x k strata
             u = (np.stack([s % k, s // k], -1)[None] + u) / k
+        elif k * k == spp:  # every point in the first stratum
+            u = u / k
         px = (i[:, None] + u[..., 0]).ravel()
         py = (j[:, None] + u[..., 1]).ravel()
     if rec is not None:
@@ -374,15 +422,23 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
     f, r, up = (np.array(cam[x]) for x in ("forward", "right", "up"))
     if "half_pixel" in FAULT:  # pixel corners taken for pixel centres
         px, py = px + 0.5, py + 0.5
+    if "pixel_y_offset" in FAULT:  # half a pixel added to the row only
+        py = py + 0.5
     tan_x, tan_y = cam["tan_x"], cam["tan_y"]
     if "fov_wide" in FAULT:  # the field of view 5 % too wide
         tan_x, tan_y = tan_x * 1.05, tan_y * 1.05
+    if "aspect_ignored" in FAULT:  # the image taken for square
+        tan_x = tan_y
     sx = (2 * px / W - 1) * tan_x
     sy = (1 - 2 * py / H) * tan_y
     if "flip_y" in FAULT:  # row 0 taken for the bottom
         sy = -sy
+    if "flip_x" in FAULT:  # right = forward x up, the other handedness
+        sx = -sx
     d = stored(normalize(f[None] + sx[:, None] * r[None] + sy[:, None] * up[None]))
     o = np.broadcast_to(np.array(cam["eye"]), d.shape).copy()
+    if "eye_shifted" in FAULT:  # the eye 0.02 off along the camera's right
+        o = o + 0.02 * r[None]
     n_samples = len(d)
     # Per component (0 direct, 1 via reflection, 2 via refraction: the first specular event of the path).
     radiance = np.zeros((3, n_samples, 3))
@@ -395,7 +451,10 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
         rec.add("camera", -1, 0, o[0], d[0], np.ones(3), np.ones(3))
     wave = (o, d, np.ones((n_samples, 3)), np.arange(n_samples), np.zeros(n_samples, int), nid)
     max_depth = st["max_depth"] + (-1 if "depth_short" in FAULT else 1 if "depth_long" in FAULT else 0)
-    for depth in range(max(0, max_depth) + 1):
+    if "depth_off_by_two" in FAULT:
+        max_depth = st["max_depth"] - 2
+    glass_extra = 2 if "depth_mirror_only" in FAULT else 0  # the limit applied to mirrors alone
+    for depth in range(max(0, max_depth) + 1 + glass_extra):
         o, d, w, sample, comp, nid = wave
         if len(o) == 0:
             break
@@ -420,18 +479,33 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
                 rec.set(nid[j], shape=int(shape[j]), t=float(t[j]), point=p[j], normal=n[j], cos=float(abs(cos_d[j])),
                         entering=bool(front[j]), status="diffuse" if diffuse[j] else
                         ("depth_limit" if depth >= max_depth else "specular"))
+        if "mirror_plus_diffuse" in FAULT:  # a mirror shaded as a diffuse surface too
+            m_hit = kind == "mirror"
+            if m_hit.any():
+                Lm = direct_light(scene, p[m_hit], nf[m_hit], albedo_at(scene, shape[m_hit], p[m_hit]), w[m_hit],
+                                  data["lights"], ambient)
+                np.add.at(radiance, (comp[m_hit], sample[m_hit]), Lm)
         if diffuse.any():
             alb = albedo_at(scene, shape[diffuse], p[diffuse])
             Ld = direct_light(scene, p[diffuse], nf[diffuse], alb, w[diffuse], data["lights"], ambient, rec,
                               nid[diffuse])
             np.add.at(radiance, (comp[diffuse], sample[diffuse]), Ld)
-        if depth >= max_depth:
+        if depth >= max_depth + glass_extra:
+            if "depth_background" in FAULT:  # the ray past the limit taken for a miss
+                np.add.at(radiance, (comp[~diffuse], sample[~diffuse]), w[~diffuse] * background)
             break  # a mirror or glass hit at the depth limit is black
         spec = ~diffuse
+        if depth >= max_depth:  # depth_mirror_only: past the limit, glass goes on and mirrors are black
+            spec &= kind == "glass"
         p, d, nf, w, sample, shape, front = p[spec], d[spec], nf[spec], w[spec], sample[spec], shape[spec], front[spec]
         comp, nid = comp[spec], nid[spec]
         kind = kind[spec]
         refl_d = normalize(d - 2 * dot(d, nf)[:, None] * nf)
+        if "reflect_about_up" in FAULT:  # every mirror taken for a floor: reflected about +y
+            up = np.array([0.0, 1.0, 0.0])
+            refl_d = np.where((kind == "mirror")[:, None], normalize(d - 2 * (d @ up)[:, None] * up), refl_d)
+        if "reflect_sign" in FAULT:  # d + 2 (d.n) n
+            refl_d = normalize(d + 2 * dot(d, nf)[:, None] * nf)
         if "reflect_off_axis" in FAULT:  # the mirror direction tilted by about 3 degrees
             refl_d = normalize(refl_d + 0.05 * np.cross(nf, [0.0, 0.0, 1.0]) + 0.05 * np.cross(nf, [1.0, 0.0, 0.0]))
         refl_w = w.copy()
@@ -440,6 +514,8 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
             sel = mirror & (shape == x)
             if "mirror_no_reflectance" not in FAULT:
                 refl_w[sel] *= scene.materials[scene.shapes[x]["material"]]["reflectance"]
+            if "mirror_reflectance_half" in FAULT:
+                refl_w[sel] *= 0.5
         glass = kind == "glass"
         ior_in = np.array([scene.materials[scene.shapes[x]["material"]].get("ior_inside", 1.0) for x in shape])
         ior_out = np.array([scene.materials[scene.shapes[x]["material"]].get("ior_outside", 1.0) for x in shape])
@@ -447,7 +523,13 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
         eta = n1 / n2 if "eta_inverted" not in FAULT else n2 / n1
         cos_i = np.minimum(1.0, np.abs(dot(d, nf)))
         sin2_t = eta * eta * (1 - cos_i * cos_i)
+        eta_dir = eta
+        if "refract_eta_squared" in FAULT:  # Snell's law with eta^2 (the direction alone)
+            eta_dir = eta * eta
+            sin2_t_dir = eta_dir * eta_dir * (1 - cos_i * cos_i)
         tir = sin2_t > 1 if OPT.tir_strict else sin2_t >= 1
+        if "tir_early" in FAULT:  # the critical angle taken too soon
+            tir = sin2_t >= 0.8
         cos_t = np.sqrt(np.maximum(0.0, 1 - sin2_t))
         rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t)
         rp = (n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t)
@@ -456,14 +538,32 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
             F = np.full(len(F), 0.1)
         elif "fresnel_rs_only" in FAULT:  # the s-polarised term alone
             F = rs * rs
+        elif "fresnel_rp_only" in FAULT:  # the p-polarised term alone
+            F = rp * rp
+        elif "fresnel_no_square" in FAULT:  # the amplitudes averaged, not their squares
+            F = np.clip(0.5 * (np.abs(rs) + np.abs(rp)), 0, 1)
         elif "fresnel_schlick" in FAULT:  # Schlick's approximation, not the exact Fresnel equations
             r0 = ((n1 - n2) / (n1 + n2)) ** 2
             c = np.where(n1 > n2, cos_t, cos_i)
             F = r0 + (1 - r0) * (1 - c) ** 5
-        F = np.where(tir, 0.0 if "tir_dropped" in FAULT else 0.5 if "tir_half" in FAULT else 1.0, F)
+        if "fresnel_swapped" in FAULT:  # the reflected and the transmitted share exchanged
+            F = 1 - F
+        F = np.where(tir, 0.0 if "tir_dropped" in FAULT or "tir_refracts" in FAULT else 0.5 if "tir_half" in FAULT
+                     else 1.0, F)
         refl_w[glass] *= F[glass, None]
-        refr = glass & ~tir
+        refr = glass & (~tir if "tir_refracts" not in FAULT else True)
         refr_d = normalize(eta[:, None] * d + (eta * cos_i - cos_t)[:, None] * nf)
+        if "refract_eta_squared" in FAULT:
+            cos_td = np.sqrt(np.maximum(0.0, 1 - sin2_t_dir))
+            refr_d = normalize(eta_dir[:, None] * d + (eta_dir * cos_i - cos_td)[:, None] * nf)
+        if "refract_cos_signed" in FAULT:  # d . n (negative) taken for cos(theta_i)
+            c_s = dot(d, nf)
+            refr_d = normalize(eta[:, None] * d + (eta * c_s - cos_t)[:, None] * nf)
+        if "tir_refracts" in FAULT:  # past the critical angle, on through the surface unbent
+            refr_d = np.where(tir[:, None], d, refr_d)
+        if "refract_normal_unflipped" in FAULT:  # leaving glass, the outward normal kept
+            n_out = np.where(front[:, None], nf, -nf)
+            refr_d = normalize(eta[:, None] * d + (eta * cos_i - cos_t)[:, None] * n_out)
         if "refract_no_bend" in FAULT:  # the refracted ray goes straight on
             refr_d = d.copy()
         refr_w = w * ((1 - F) * (1.0 if "no_eta2" in FAULT else eta * eta))[:, None]
@@ -503,6 +603,15 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
         image, comps = enc(image), enc(comps)
     if "bgr_channels" in FAULT:
         image, comps = image[..., ::-1], comps[..., ::-1]
+    if "gamma_18" in FAULT:  # a display gamma of 1.8
+        image, comps = np.clip(image, 0, None) ** (1 / 1.8), np.clip(comps, 0, None) ** (1 / 1.8)
+    if "gamma_22" in FAULT:  # a display gamma of 2.2
+        image, comps = np.clip(image, 0, None) ** (1 / 2.2), np.clip(comps, 0, None) ** (1 / 2.2)
+    if "clamp_output" in FAULT:  # clipped to [0, 1] as for an 8-bit file
+        image, comps = np.clip(image, 0, 1), np.clip(comps, 0, 1)
+    if "luma_only" in FAULT:  # a grey image: the luminance in every channel
+        grey = lambda x: np.repeat((x @ np.array([0.2126, 0.7152, 0.0722]))[..., None], 3, -1)
+        image, comps = grey(image), grey(comps)
     comps, image = comps.astype(np.float32), image.astype(np.float32)
     return image, dict(zip(("direct", "reflection", "refraction"), comps))
 

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .integrator import COMPONENTS, MITSUBA_START
+from .integrator import COMPONENTS, MITSUBA_START, unit_scale
 
 VERSION = 5  # bump when what conditioning.exr marks changes: stored references record it
 RAY_STARTS = (("mitsuba", 0.01), ("mitsuba", 0.1), ("mitsuba", 10.0), ("normal", 1e-3),
@@ -108,12 +108,6 @@ class Conditioning:
         rng = {side: {p: read_exr(path, _layer(side, p)) for p in planes} for side in ("below", "above")}
         return cls(offset=ch["offset"] > 0.5, edge=ch["edge"] > 0.5, cutoff=ch["cutoff"] > 0.5,
                    spread=ch["spread"], **rng)
-
-
-def unit_scale(scene) -> bool:
-    """Is the scene at unit scale (the camera 0.1 to 100 from what it looks at), where fixed offsets are fine?"""
-    d = float(np.linalg.norm(np.subtract(scene.camera.look_at, scene.camera.eye)))
-    return 0.1 <= d <= 100.0
 
 
 def moved(base: np.ndarray, other: np.ndarray, atol: float, rtol: float, scale: np.ndarray | None = None) -> np.ndarray:

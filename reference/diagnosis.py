@@ -4,16 +4,22 @@ A student acts on one line, so the line names a step of the Whitted lecture (STE
 number. The rules reason over the evidence each verdict carries (reference/evidence.py) and over which
 scenes fail together:
 - an encoding fault moves every pixel by one curve (or swaps channels), background included;
-- a camera fault moves silhouettes: the differences are the reference moved by a fraction of a pixel, or
-  nothing matches at all, background included; a sample-pattern fault moves them by a part of a stratum;
+- a camera fault moves silhouettes: the differences are the reference moved (flipped, shifted by a fraction
+  of a pixel, zoomed, stretched along one axis), or nothing matches at all, background included; a
+  sample-pattern fault moves them by a part of a stratum; an image clipped at 1 is the reference wherever
+  the reference is 1 or less;
 - a fault in diffuse shading shows in the direct component (the camera ray's own hit): Lambert's terms
   move nearly every lit pixel, ambient moves the shadows of the scenes that have ambient light and no
   other, shadow rays darken some lit pixels or light up shadowed ones; an intersection fault is confined to
-  one kind of shape;
+  one kind of shape, or to the outlines of one kind (a shape too large or too small), or shows the
+  background where a diffuse surface is; a mirror that shades itself is wrong in the direct light of the
+  pixels that see it;
 - a fault in a specular step leaves the direct component alone: mirror reflection moves the reflection
   component of every mirror scene; the depth limit only where trees are deep, black where one ends too
-  soon; total internal reflection the reflection inside glass only; refraction changes the refracted
-  picture itself; Fresnel only its weights, the reflected and refracted light moving in opposite senses.
+  soon; total internal reflection the light inside glass only, where it can happen (never in a sphere);
+  refraction changes the refracted picture itself; Fresnel only its weights, the reflected and refracted
+  light moving in opposite senses, no refracted ray lost. A glass fault seen in glass spheres alone, with
+  glass of another shape right, is the sphere's intersection from inside.
 Each diagnosis says its step, a sentence of what points there, and the evidence lines under it.
 """
 from __future__ import annotations
@@ -137,6 +143,13 @@ def diagnose_verdict(v: dict) -> Diagnosis:
         return out("encoding", "the image looks sRGB-encoded (gamma applied); write linear radiance")
     if enc.get("channels"):
         return out("encoding", f"the channels are in the wrong order (it matches with channels {enc['channels']})")
+    if enc.get("grey"):
+        return out("encoding", "every pixel is grey (R = G = B) where the reference has colour: one channel written "
+                               "into all three")
+    clip = enc.get("clipped")
+    if clip and clip["at_one"] > 0.9 and clip["rest"] < 0.05:
+        return out("encoding", f"every pixel brighter than 1 in the reference is 1 ({clip['over']} pixels), the rest "
+                               f"right: the image is clipped; an EXR holds radiance of any size")
     curve = enc.get("curve")
     bg = regions.get("background")
     image = regions.get("image", {"failing": 0})
@@ -155,6 +168,20 @@ def diagnose_verdict(v: dict) -> Diagnosis:
                              f"{reg['ratio']:.0%} of the error left): the camera's rays")
     if bg and bg["failing"] > 0.2 and image["failing"] > 0.3 and not ev.get("components", {}).get("direct", {}).get("corr", 0) > 0.9:
         return out("camera", "nothing is where it should be, the background included: the camera's rays go elsewhere")
+    through = ev.get("background_through")
+    if through is not None and through > 0.5:
+        return out("intersection", f"where the reference sees a surface, {_pct(through)} of the failing pixels show "
+                                   f"the background's own colour: the camera rays miss surfaces that are there")
+    ol = ev.get("outlines")
+    if ol and ol["share"] > 0.8:
+        wide = {k: o for k, o in ol["kinds"].items() if o["pixels"] >= 50}
+        worst = max(wide, key=lambda k: wide[k]["failing_pixels"], default=None)
+        # A count, not a share: a rectangle too wide may show at a few pixels of its long outline.
+        if worst and wide[worst]["failing_pixels"] >= 10 and wide[worst]["failing_pixels"] > 0.9 * sum(
+                o["failing_pixels"] for o in wide.values()) and len(wide) > 1 and not (reg and reg["ratio"] < 0.8):
+            return out("intersection", f"the failing pixels lie on the outlines of the {worst}s "
+                                       f"({_pct(wide[worst]['failing'])} of them fail), other shapes' outlines are "
+                                       f"right: the {worst}s are hit where they are not, or missed where they are")
     d, rf, rr = (_comp(ev, c, failed) for c in ("direct", "reflection", "refraction"))
     has_comps = bool(ev.get("components"))
     lit, sh, edges = _region(ev, "lit_diffuse"), _region(ev, "shadow"), _region(ev, "edges")
@@ -192,6 +219,12 @@ def diagnose_verdict(v: dict) -> Diagnosis:
         return out("shadows", "shadowed pixels are lit: the shadow rays miss their occluders")
     # The camera ray's own hit is wrong: intersection or diffuse shading.
     hits = ev.get("first_hit", {})
+    mir = hits.get("mirror")
+    if d is not None and mir and mir["pixels"] >= 50 and mir["failing"] > 0.3 and all(
+            hits.get(m, {"failing": 0})["failing"] < 0.01 for m in ("diffuse", "checker")):
+        return out("mirror", f"pixels that see a mirror first are wrong in the camera ray's own light "
+                             f"({_pct(mir['failing'])} of them), diffuse surfaces right: a mirror adds no light of "
+                             f"its own, only what it reflects")
     kinds = {k: h for k, h in hits.items() if k in ("sphere", "rectangle", "mesh") and h["pixels"] >= 50}
     bad_kinds = [k for k, h in kinds.items() if h["failing"] > 0.05]
     if len(kinds) > 1 and len(bad_kinds) == 1 and all(h["failing"] < 0.01 for k, h in kinds.items() if k != bad_kinds[0]):
@@ -201,6 +234,13 @@ def diagnose_verdict(v: dict) -> Diagnosis:
             return out("intersection", f"only pixels that see a {k} first fail ({_pct(kinds[k]['failing'])} of "
                                        f"them); other shapes are right")
     plain = hits.get("diffuse", {"failing": 0, "pixels": 0})
+    if mode == "exact" and lit and lit["failing"] > 0.1 and abs(lit["failing_bias"]) < 0.01 \
+            and (d is None or d["corr"] > 0.98) and not (reg and reg["ratio"] < 1):
+        # Off both ways by about their own detail, no move of the picture explaining it: other sample points
+        # than the pattern's (measured: jittered points for the centres leave lit pixels' mean within 0.7 %).
+        return out("sampling", f"lit pixels are off both ways ({_pct(lit['failing'])} of them, their mean "
+                               f"{lit['failing_bias']:+.1%}) and no move of the picture explains it: the sample points "
+                               f"are not the pattern's")
     if "checker" in hits and hits["checker"]["failing"] > 0.5 and plain["pixels"] >= 100 and plain["failing"] < 0.01:
         return out("lambert", "only the checkerboard's pixels fail: its squares or its two albedos")
     if sh and sh["failing"] > 0.2 and (not lit or lit["failing"] < 0.05) and scene.get("ambient"):
@@ -244,16 +284,37 @@ def _specular(rf, rr, materials, out) -> Diagnosis:
         if rr["to_black"] >= 0.95 and rr["bias"] < -0.9:
             return out("tir", f"light that enters the glass vanishes ({_pct(rr['to_black'])} of the failing pixels go "
                               f"black): the totally reflected ray inside it is dropped")
+        if rr["corr"] < 0.8 and rf is not None and rr["to_black"] < 0.02 and rf["bias"] * rr["bias"] < 0 \
+                and min(abs(rf["bias"]), abs(rr["bias"])) > 0.05:
+            # The refracted picture changed, yet no refracted pixel went black and the reflected light moved the
+            # other way: light moved between the two branches by an angle-dependent weight, no direction changed
+            # (measured: F and 1 - F exchanged, 0 of the failing refracted pixels black; a wrong Snell's law or
+            # eta 14 % to 77 %, where rays now reflect totally or leave the picture).
+            return out("fresnel", f"reflected light {_sign(rf['bias'])} ({rf['bias']:+.0%}) and refracted light "
+                                  f"{_sign(rr['bias'])} ({rr['bias']:+.0%}), no refracted ray lost: the weights of the "
+                                  f"two branches, not their directions")
         if rr["corr"] < 0.8:
             return out("refraction", f"the refracted picture is not the reference's (correlation {rr['corr']:.2f}): "
                                      f"the refracted rays go elsewhere")
-        if rf is not None:
+        # Fresnel moves light between the branches: the reflected light changes on a good share of its pixels
+        # (Schlick's F: 19 % to 76 %; a refraction fault spills into 1 % of them), the two not both one way.
+        if rf is not None and rf["failing"] >= 0.05 and not (rf["bias"] * rr["bias"] > 0 and
+                                                             min(abs(rf["bias"]), abs(rr["bias"])) > 0.005):
             return out("fresnel", f"reflected light {_sign(rf['bias'])} ({rf['bias']:+.1%}) and refracted light "
                                   f"{_sign(rr['bias'])} ({rr['bias']:+.1%}), the refracted picture itself right: "
                                   f"the split between them")
+        if rr["failing"] < 0.2 and rr["to_black"] > 0.3:
+            return out("tir", f"a few refracted pixels go black ({_pct(rr['to_black'])} of the failing ones), the rest "
+                              f"right: light reflected totally where it should leave the glass")
+        if rr["corr"] > 0.995 and abs(rr["bias"]) < 0.02 and (rf is None or rf["failing"] < 0.05):
+            return out("depth", f"the refracted light is off by a fraction of a percent ({rr['bias']:+.2%}), its "
+                                f"picture right: light from deep in the glass, where the depth limit ends the tree")
         if rr["corr"] > 0.995:
             return out("refraction", f"the refracted light is {_sign(rr['bias'])} by a constant factor "
                                      f"({rr['bias']:+.0%}), its picture right: the eta^2 radiance scaling")
+        if abs(rr["bias"]) < 0.1 and rr["corr"] < 0.95:
+            return out("refraction", f"the refracted picture is near the reference's but not it (correlation "
+                                     f"{rr['corr']:.2f}, its mean {rr['bias']:+.1%}): the refracted directions are off")
         return out("fresnel", f"the refracted light is {_sign(rr['bias'])} where its picture is right: its weight")
     if "mirror" not in materials:
         return out("tir", f"inside glass, the reflected light is {_sign(rf['bias'])}, the refracted light right: "
@@ -301,19 +362,59 @@ def diagnose_run(entries: list[dict]) -> Diagnosis:
             step, why = "depth", ("mirror scenes with shallow ray trees pass, deep ones fail: the ray tree "
                                   "ends at the wrong depth")
     # TIR: reflection fails in glass scenes only, mirror scenes pass.
-    if step in ("mirror", "depth") and all("glass" in f.get("materials", []) for f in feats.values()) and \
+    if step == "mirror" and all("glass" in f.get("materials", []) for f in feats.values()) and \
             any("mirror" in f.get("materials", []) and "glass" not in f.get("materials", []) for f in pass_feats):
         step, why = "tir", "the reflected light is wrong in glass scenes only; mirrors are right"
+    # TIR: glass steps fail only where light can be totally reflected inside glass. A ray that entered a
+    # sphere meets its surface again at the angle it entered by, so glass spheres never reflect totally:
+    # when the scenes with other glass fail and those with glass spheres alone pass, the step is TIR.
+    if step in ("fresnel", "refraction") and all(set(f.get("glass_shapes", [])) - {"sphere"} for f in feats.values()) \
+            and any(f.get("glass_shapes") == ["sphere"] for f in pass_feats):
+        step, why = "tir", ("only scenes with glass other than spheres fail, where light inside can be totally "
+                            "reflected; glass spheres, which never reflect totally, pass")
+    # Intersection from inside a sphere: glass steps fail in the scenes with glass spheres alone while glass of
+    # another shape passes (the lecture's refraction, Fresnel and TIR do not depend on the shape; the far root
+    # of a sphere, which a ray inside it needs, does).
+    if step in ("fresnel", "refraction", "tir") and all("sphere" in f.get("glass_shapes", []) for f in feats.values()) \
+            and any(f.get("glass_shapes") and "sphere" not in f["glass_shapes"] for f in pass_feats):
+        step, why = "intersection", ("only scenes with glass spheres fail, glass of other shapes passes: the ray "
+                                     "inside a sphere (its far root)")
     # Glass steps cannot fail a scene without glass, nor mirror steps a scene with neither mirror nor glass.
     if step in ("fresnel", "refraction", "tir") and any("glass" not in f.get("materials", []) for f in feats.values()):
         if all({"mirror", "glass"} & set(f.get("materials", [])) for f in feats.values()):
             step, why = "mirror", "scenes with mirrors and no glass fail too: the reflection itself"
     # Intersection: every failing scene has a kind of shape that no passing scene has (whatever the scenes
     # said one by one: a mesh's holes show as wrong refraction inside a glass mesh).
+    # The shape's own pixels must fail somewhere (its first hits or its outlines): a shadow fault confined to
+    # what spheres cast is in the scenes with spheres alone too, and leaves the spheres themselves right.
     kinds = set.intersection(*(set(f.get("shapes", [])) for f in feats.values()))
+
+    def own_pixels_fail(k):
+        """In half the failing verdicts or more, the pixels that see a ``k`` first fail more than those of any
+        other kind, or its outlines hold most of the failing outline pixels."""
+        said = 0
+        for _, v, _ in per:
+            ev = v["summary"].get("evidence", {})
+            hits = {n: h["failing"] for n, h in ev.get("first_hit", {}).items()
+                    if n in ("sphere", "rectangle", "mesh") and h["pixels"] >= 50}
+            ol = (ev.get("outlines") or {}).get("kinds", {})
+            if hits.get(k, 0) > 0.02 and hits[k] >= max(hits.values()):
+                said += 1
+            elif ol.get(k, {"failing_pixels": 0})["failing_pixels"] > 0.5 * sum(o["failing_pixels"] for o in ol.values()):
+                said += 1
+        return said >= len(per) / 2
+
     for k in sorted(kinds):
-        if pass_feats and all(k not in f.get("shapes", []) for f in pass_feats):
+        if pass_feats and all(k not in f.get("shapes", []) for f in pass_feats) and own_pixels_fail(k):
             step, why = "intersection", f"only the scenes with a {k} fail"
+    # A checkerboard: every failing scene has one and no passing scene does, its pixels fail, and the scenes
+    # blame diffuse shading (a glass fault in glass_prism alone is in a checker scene too).
+    if step in ("shadows", "lambert", "ambient") and len(failing_scenes) > 1 and pass_feats \
+            and all("checker" in f.get("materials", []) for f in feats.values()) \
+            and all("checker" not in f.get("materials", []) for f in pass_feats) \
+            and all(v["summary"].get("evidence", {}).get("first_hit", {}).get("checker", {"failing": 0})["failing"] > 0.05
+                    for _, v, _ in per):
+        step, why = "lambert", "only the scenes with a checkerboard fail, on its pixels: its squares or its two albedos"
     if len(failing_scenes) > 1:
         extra.append(f"fails in {', '.join(failing_scenes)}; passes in {len(entries) - len(failing_scenes)} other scenes")
     first = next(d for _, _, d in per if d.step == step) if any(d.step == step for _, _, d in per) else per[0][2]

@@ -68,14 +68,20 @@ def plane(test, ref, fail, support) -> dict:
             "roughness": _roughness(test, ref, f)}
 
 
-def first_hits(scene, aovs: dict, fail: np.ndarray) -> dict:
-    """Failing share of the pixels whose samples all see the same first surface, by its shape kind and by
-    its material kind (and the background)."""
+def _first_shape(aovs: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The index of the shape every sample of a pixel sees first (-1: the background), and where that is
+    one shape for all of them."""
     idx = np.asarray(aovs["shape"], np.float64)
     pure = np.abs(idx - np.round(idx)) < 1e-6
     if "shape2" in aovs:  # mean of the square equals the square of the mean: every sample saw one shape
         pure &= np.abs(np.asarray(aovs["shape2"]) - idx * idx) < 1e-3
-    k = np.round(idx).astype(int) - 1
+    return np.round(idx).astype(int) - 1, pure
+
+
+def first_hits(scene, aovs: dict, fail: np.ndarray) -> dict:
+    """Failing share of the pixels whose samples all see the same first surface, by its shape kind and by
+    its material kind (and the background)."""
+    k, pure = _first_shape(aovs)
     out: dict = {}
 
     def add(name, m):
@@ -95,12 +101,66 @@ def first_hits(scene, aovs: dict, fail: np.ndarray) -> dict:
     return out
 
 
+def outlines(scene, aovs: dict, fail: np.ndarray) -> dict | None:
+    """Do the failing pixels lie on the outlines of one kind of shape (a shape too large or too small) and
+    nowhere else? Each failing pixel that sees no single shape first (the background, or a pixel two
+    shapes share) or lies within two pixels of another surface is an outline pixel of the nearest shape's
+    kind. ``share``: the outline pixels' share of the failing ones; ``kinds``: per kind, its outline
+    pixels and the share of them that fail."""
+    from scipy import ndimage
+    if not fail.any() or not scene.shapes:
+        return None
+    k, pure = _first_shape(aovs)
+    kind = np.array([s.kind for s in scene.shapes] + ["background"])
+    shape = np.where(pure, k, -2)  # -2: mixed
+    solid = shape >= 0
+    if not solid.any():
+        return None
+    # The nearest pure shape pixel of every pixel, and where the shape seen changes within two pixels.
+    _, (iy, ix) = ndimage.distance_transform_edt(~solid, return_indices=True)
+    nearest = shape[iy, ix]
+    same = ndimage.maximum_filter(shape, 5, mode="nearest") == ndimage.minimum_filter(shape, 5, mode="nearest")
+    outline = ~solid | ~same
+    kinds = {}
+    for name in sorted({sh.kind for sh in scene.shapes}):
+        m = outline & np.isin(nearest, [i for i, s in enumerate(scene.shapes) if s.kind == name])
+        kinds[name] = {"pixels": int(m.sum()), "failing": float(fail[m].mean()) if m.any() else 0.0,
+                       "failing_pixels": int((fail & m).sum())}
+    return {"share": float((fail & outline).sum() / fail.sum()), "kinds": kinds}
+
+
+def background_through(scene, aovs: dict, img: np.ndarray, fail: np.ndarray) -> float | None:
+    """Share of the failing pixels that see a diffuse surface first in the reference and the background's
+    own colour in the image: the camera rays miss surfaces that are there. None when the background is
+    black (a black pixel is then also what a shadow gives)."""
+    bg = np.asarray(scene.render.background, np.float64)
+    if bg.max() <= 0:
+        return None
+    k, pure = _first_shape(aovs)
+    # Only diffuse surfaces: a mirror or glass shows the background wherever it reflects or refracts it.
+    diffuse = np.array([scene.material_of(s).kind in ("diffuse", "checker") for s in scene.shapes] + [False])
+    m = fail & pure & (k >= 0) & diffuse[k]
+    if m.sum() < 20:
+        return None
+    a = np.asarray(img, np.float64)[m]
+    return float((np.abs(a - bg).max(-1) <= 1e-3 * bg.max()).mean())
+
+
 def encoding(img: np.ndarray, ref: np.ndarray) -> dict:
     """Is the image the reference under one curve applied to every pixel, or with its channels swapped?"""
     from scenes.images import srgb_decode
     a, b = img.astype(np.float64), ref.astype(np.float64)
     raw = float(np.abs(a - b).mean())
-    decoded = float(np.abs(srgb_decode(np.clip(a, 0, 1)) - b).mean())
+    # sRGB decodes back to the reference itself (8-bit rounding aside) wherever neither side is clipped;
+    # brighter light of any other cause only comes closer (measured: light without 1/r^2 decodes to 17 % of
+    # its raw error, yet 2.7 times the reference's mean away; sRGB to 1e-5 of it).
+    unclipped = (b <= 1).all(-1) & (a < 1).all(-1)
+    decoded = float(np.abs(srgb_decode(np.clip(a, 0, 1)) - b)[unclipped].mean()) if unclipped.any() else raw
+    if unclipped.any():
+        raw_u = float(np.abs(a - b)[unclipped].mean())
+        mean_u = float(b[unclipped].mean())
+        if decoded > 0.01 * max(mean_u, 1e-6) or decoded > 0.2 * raw_u:
+            decoded = raw  # not sRGB
     perms = [(2, 1, 0), (1, 0, 2), (0, 2, 1), (1, 2, 0), (2, 0, 1)]
     best = min(perms, key=lambda p: np.abs(a[..., list(p)] - b).mean())
     swapped = float(np.abs(a[..., list(best)] - b).mean())
@@ -113,7 +173,18 @@ def encoding(img: np.ndarray, ref: np.ndarray) -> dict:
         coef, *_ = np.linalg.lstsq(A, y, rcond=None)
         resid = float(np.sqrt(np.mean((A @ coef - y) ** 2)))
         curve = {"gamma": float(coef[0]), "gain": float(np.exp(coef[1])), "residual": resid}
-    return {"srgb": bool(raw > 0 and decoded < 0.2 * raw), "channels": list(best) if raw > 0 and swapped < 0.2 * raw
+    # Clipped at 1: where the reference is brighter than 1 the image holds 1, elsewhere it is the reference.
+    over = (b > 1).any(-1)
+    clipped = None
+    if over.sum() >= 20 and raw > 0:
+        at_one = (np.abs(a - np.minimum(b, 1.0)) <= 1e-4 + 1e-3 * np.minimum(b, 1.0)).all(-1)
+        rest = float(np.abs(a - b)[~over].mean()) if (~over).any() else 0.0
+        clipped = {"over": int(over.sum()), "at_one": float(at_one[over].mean()),
+                   "rest": rest / max(float(np.abs(a - b)[over].mean()), 1e-12)}
+    # Grey: the three channels equal everywhere, where the reference has colour.
+    grey = bool(raw > 0 and np.abs(a[..., 0] - a[..., 1]).max() == 0 and np.abs(a[..., 1] - a[..., 2]).max() == 0
+                and np.abs(b[..., 0] - b[..., 2]).mean() > 1e-3)
+    return {"grey": grey, "clipped": clipped, "srgb": bool(raw > 0 and decoded < 0.2 * raw), "channels": list(best) if raw > 0 and swapped < 0.2 * raw
             else None, "curve": curve}
 
 
@@ -155,6 +226,13 @@ def registration(img: np.ndarray, ref: np.ndarray) -> dict:
     for z in (0.9, 0.95, 0.98, 0.99, 1.01, 1.02, 1.05, 1.1):
         cands.append((f"zoom x{z:g}", ndimage.affine_transform(L, np.eye(2) / z, offset=c - c / z, order=1,
                                                                mode="nearest")))
+    # One axis alone: the aspect ratio (a 4:3 image taken for square is stretched by 4/3 across).
+    for axis, name in ((1, "across"), (0, "down")):
+        for z in (0.75, 0.8, 0.9, 1.1, 1.25, 4 / 3):
+            m = np.ones(2)
+            m[axis] = 1 / z
+            cands.append((f"stretch x{z:.3g} {name}", ndimage.affine_transform(L, m, offset=c - c * m, order=1,
+                                                                               mode="nearest")))
     errs = [(float(np.abs(T - a)[inner].mean()), name) for name, a in cands]
     best, move = min(errs)
     return {"ratio": best / raw, "move": move}
@@ -163,8 +241,11 @@ def registration(img: np.ndarray, ref: np.ndarray) -> dict:
 def gather(scene, img, ref_img, masks, fail, aovs, comps=None, ref_comps=None, comp_fail=None) -> dict:
     """Everything above for one verdict: ``fail`` is the image's failing-pixel map (exact mode: outside the
     range a correct tracer may give, ill-conditioned pixels included), ``comp_fail`` each component's."""
+    direct_fail = (comp_fail or {}).get("direct", (None,))[0]
     out = {"regions": {n: plane(img, ref_img, fail, m) for n, m in masks.items() if m.any()},
            "first_hit": first_hits(scene, aovs, fail), "encoding": encoding(img, ref_img),
+           "outlines": outlines(scene, aovs, direct_fail if direct_fail is not None else fail),
+           "background_through": background_through(scene, aovs, img, fail),
            "shift": shift(img, ref_img, fail), "components": {},
            "registration": registration(img, ref_img) if fail.mean() > 0.01 else None}
     for c, (cf, _) in (comp_fail or {}).items():

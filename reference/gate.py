@@ -267,8 +267,14 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         # the pass fractions and bias tests, as exact mode leaves them out of its agreement.
         # Only the choices count here (the ray-start rule, the cutoff): where on an edge a sample falls is
         # no choice for jittered samples, which land on an edge with probability 0.
+        # So are the pixels where some of the converged reference's own samples have a ray that a t_min along
+        # the ray skips (integrator.NEAR_T): at the edges of glass, a strip a t_min wide that the exact
+        # centres mostly miss (glass_prism, a t_min of 1e-3: the centres' probe covers 26 of the 217 pixels
+        # where 4 jittered samples fail).
         cond = reference.conditioning
         ill = (cond.offset | cond.cutoff) if cond is not None else np.zeros(img.shape[:2], bool)
+        if reference.converged_near is not None:
+            ill = ill | (reference.converged_near > 0)
         gated_px = ~ill
         # A region's mean may move by as much as those choices move its pixels at the exact centres, on
         # average (glass_prism with a fixed 1e-3 offset: the refracted light's mean by -1.0e-4, where the
@@ -370,7 +376,8 @@ def scene_features(scene) -> dict:
     kinds = {scene.material_of(s).kind for s in scene.shapes}
     return {"shapes": sorted({s.kind for s in scene.shapes}), "materials": sorted(kinds),
             "ambient": bool(max(scene.render.ambient) > 0), "max_depth": scene.render.max_depth,
-            "lights": sorted({l.kind for l in scene.lights}), "n_lights": len(scene.lights)}
+            "lights": sorted({l.kind for l in scene.lights}), "n_lights": len(scene.lights),
+            "glass_shapes": sorted({s.kind for s in scene.shapes if scene.material_of(s).kind == "glass"})}
 
 
 WORST_PIXELS = 4  # per failing check: the handful the report explains

@@ -43,6 +43,12 @@ MITSUBA_START = ("mitsuba", 1.0)
 # MAX_SPECULAR_RAYS of them, counted in pre-order, reflection first.
 MIN_WEIGHT = 1e-4
 MAX_SPECULAR_RAYS = 65536
+# The largest t_min along the ray a tracer may choose (SPEC.md, "Choices left to the tracer"): 1e-3 at unit
+# scale (unit_scale), 1e-4 x max(1, |p|) at any. A reflected or refracted ray whose surface
+# lies nearer than that skips it in such a tracer: at the edges of glass, the next face (glass_prism, pixel
+# (126, 93): 2 of 144 sub-pixel points reach it at t = 9.3e-5 and leave the prism instead of reflecting
+# totally). The AOV ``near`` marks the samples that have such a ray.
+NEAR_T = (1e-3, 1e-4)
 # The image's components, as the tracer names them (tracer.COMPONENTS): 0 is the camera ray's own hit (or
 # the background it sees), 1 everything below its reflected ray (a mirror, or glass's F branch), 2 below its
 # refracted ray.
@@ -89,9 +95,10 @@ def _define(mi, dr):
             self.ray_start = MITSUBA_START
             self.min_weight = MIN_WEIGHT
             self.shape_eta = []
+            self.near_abs, self.near_rel = NEAR_T
 
         def configure(self, *, max_depth, background, ambient, n_lights, has_glass, shapes,
-                      ray_start=MITSUBA_START, min_weight=MIN_WEIGHT, shape_eta=()):
+                      ray_start=MITSUBA_START, min_weight=MIN_WEIGHT, shape_eta=(), near=NEAR_T):
             self.max_depth = int(max_depth)
             self.background = mi.ScalarColor3f(*background)
             self.ambient = mi.ScalarColor3f(*ambient)
@@ -105,11 +112,17 @@ def _define(mi, dr):
             self.ray_start = (rule, float(size))
             self.min_weight = float(min_weight)
             self.shape_eta = list(shape_eta)
+            self.near_abs, self.near_rel = float(near[0]), float(near[1])
             return self
 
         def aov_names(self):
-            return (["refl", "refr", "diffuse", "shape", "shape2"] + [f"occ_{k}" for k in range(self.n_lights)]
+            return (["refl", "refr", "diffuse", "shape", "shape2", "near"] + [f"occ_{k}" for k in range(self.n_lights)]
                     + COMPONENT_AOVS)
+
+        def _near(self, o, t):
+            """Does a secondary ray from ``o`` meet its surface nearer than a t_min a tracer may choose?"""
+            a = dr.abs(o)
+            return t < dr.maximum(self.near_abs, self.near_rel * dr.maximum(1.0, dr.maximum(dr.maximum(a.x, a.y), a.z)))
 
         def to_string(self):
             return f"Whitted[max_depth={self.max_depth}]"
@@ -196,13 +209,14 @@ def _define(mi, dr):
                      [mi.Spectrum(0.0) for _ in range(D)], [mi.UInt32(0) for _ in range(D)],
                      mi.Bool(False), mi.Bool(False), mi.Bool(False), mi.Float(0.0),
                      [mi.Bool(False) for _ in range(K)],
-                     mi.UInt32(0), [mi.UInt32(0) for _ in range(D)], [mi.Spectrum(0.0) for _ in range(3)])
+                     mi.UInt32(0), [mi.UInt32(0) for _ in range(D)], [mi.Spectrum(0.0) for _ in range(3)],
+                     mi.Bool(False))
 
             def cond(o, d, thr, depth, alive, L, sp, *rest):
                 return alive | (sp > 0)
 
             def body(o, d, thr, depth, alive, L, sp, spent, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0,
-                     comp, scomp, C):
+                     comp, scomp, C, near):
                 pop = ~alive & (sp > 0)
                 for k in range(D):
                     sel = pop & (sp == k + 1)
@@ -217,6 +231,7 @@ def _define(mi, dr):
                 r = mi.Ray3f(o, d)
                 si = scene.ray_intersect(r, alive)
                 hit = alive & si.is_valid()
+                near = near | (hit & (depth > 0) & self._near(o, si.t))
                 Lb = dr.select(alive & ~si.is_valid(), thr * self.background, zero)
                 L += Lb
                 bsdf = si.bsdf(r)
@@ -269,12 +284,12 @@ def _define(mi, dr):
                 depth = dr.select(cont, depth + 1, depth)
                 alive = cont
                 return (o, d, thr, depth, alive, L, sp, spent, so, sd, sw, sdepth, refl, refr, diffuse0, shape0, occ0,
-                        comp, scomp, C)
+                        comp, scomp, C, near)
 
             out = dr.while_loop(state, cond, body, label="whitted")
             L, refl, refr, diffuse0, shape0, occ0 = out[5], out[12], out[13], out[14], out[15], out[16]
             aovs = [mi.Float(dr.select(refl, 1.0, 0.0)), mi.Float(dr.select(refr, 1.0, 0.0)),
-                    mi.Float(dr.select(diffuse0, 1.0, 0.0)), shape0, shape0 * shape0]
+                    mi.Float(dr.select(diffuse0, 1.0, 0.0)), shape0, shape0 * shape0, mi.Float(dr.select(out[20], 1.0, 0.0))]
             aovs += [mi.Float(dr.select(b, 1.0, 0.0)) for b in occ0]
             aovs += [mi.Float(c[ch]) for c in out[19] for ch in range(3)]
             return L, aovs
@@ -295,6 +310,8 @@ def _define(mi, dr):
                 if depth == 0:
                     info["C"][0] = mi.Spectrum(self.background)
                 return mi.Spectrum(self.background)
+            if depth > 0 and bool(self._near(ray.o, si.t)):
+                info["near"] = 1.0
             bsdf = si.bsdf(ray)
             glass, delta = split_flags(bsdf.flags())
             shape = self._index_of(si.shape)
@@ -355,10 +372,10 @@ def _define(mi, dr):
 
         def _sample_scalar(self, scene, ray, rec=None):
             zero = mi.Spectrum(0.0)
-            info = {"refl": 0.0, "refr": 0.0, "diffuse": 0.0, "shape": 0.0, "occ": [0.0] * self.n_lights, "spent": 0,
-                    "C": [zero, zero, zero]}
+            info = {"refl": 0.0, "refr": 0.0, "diffuse": 0.0, "shape": 0.0, "near": 0.0, "occ": [0.0] * self.n_lights,
+                    "spent": 0, "C": [zero, zero, zero]}
             L = self._trace(scene, mi.Ray3f(ray), 0, info, mi.Spectrum(1.0), rec)
-            aovs = [info["refl"], info["refr"], info["diffuse"], info["shape"], info["shape"] ** 2] + info["occ"]
+            aovs = [info["refl"], info["refr"], info["diffuse"], info["shape"], info["shape"] ** 2, info["near"]] + info["occ"]
             aovs += [float(c[ch]) for c in info["C"] for ch in range(3)]
             return L, [mi.Float(a) for a in aovs]
 
@@ -386,6 +403,18 @@ def _define(mi, dr):
     return Whitted
 
 
+def unit_scale(scene) -> bool:
+    """Is the scene at unit scale (the camera 0.1 to 100 from what it looks at), where fixed offsets are fine?"""
+    import numpy as np
+    d = float(np.linalg.norm(np.subtract(scene.camera.look_at, scene.camera.eye)))
+    return 0.1 <= d <= 100.0
+
+
+def near_t(scene) -> tuple[float, float]:
+    """NEAR_T for ``scene``: a fixed t_min is a choice only at unit scale."""
+    return (NEAR_T[0] if unit_scale(scene) else 0.0, NEAR_T[1])
+
+
 def make(scene, mi_scene, ray_start=MITSUBA_START, min_weight: float = MIN_WEIGHT):
     """A configured Whitted integrator for ``scene`` (a scenes.Scene) and its loaded Mitsuba scene."""
     mi = mitsuba()
@@ -398,5 +427,5 @@ def make(scene, mi_scene, ray_start=MITSUBA_START, min_weight: float = MIN_WEIGH
     return _classes[variant]().configure(
         max_depth=scene.render.max_depth, background=scene.render.background, ambient=scene.render.ambient,
         n_lights=len(scene.lights), has_glass=any(m.kind == "glass" for m in scene.materials.values()),
-        shapes=shapes, ray_start=ray_start, min_weight=min_weight,
+        shapes=shapes, ray_start=ray_start, min_weight=min_weight, near=near_t(scene),
         shape_eta=[m.ior_inside / m.ior_outside if m.kind == "glass" else 1.0 for m in map(scene.material_of, scene.shapes)])

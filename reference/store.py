@@ -126,6 +126,8 @@ def status(scene: Scene, kinds=KINDS) -> Status:
         return Status(key, "stale", "the scene changed since the reference was made")
     if meta.get("integrator_version") != integrator.VERSION or meta.get("translator_version") != TRANSLATOR_VERSION:
         return Status(key, "stale", "the integrator or the translation changed since")
+    if "converged" in kinds and "converged" in meta["images"] and "near" not in meta["images"]["converged"]:
+        return Status(key, "stale", "the converged reference has no near-surface map (python -m reference update --kind converged)")
     if "conditioning" in meta["images"] and "exact" in kinds and \
             meta["images"]["conditioning"].get("version", 1) != conditioning.VERSION:
         return Status(key, "stale", "the conditioning probes changed since (python -m reference update --kind exact)")
@@ -151,6 +153,9 @@ class Reference:
     converged_components: dict = field(default_factory=dict)
     converged_component_variance: dict = field(default_factory=dict)
     component_sample_variance: dict = field(default_factory=dict)
+    # The share of the converged reference's samples whose tree has a ray that a tracer's t_min along the
+    # ray may skip (integrator.NEAR_T): where the mean itself depends on that choice.
+    converged_near: np.ndarray | None = None
 
 
 class MissingReference(LookupError):
@@ -177,6 +182,7 @@ def load(scene: Scene, kinds=KINDS) -> Reference:
             ref.converged_components[c] = read_exr(conv, c)
             ref.converged_component_variance[c] = read_exr(conv, f"mvar_{c}")  # layers mvar_c.R, .G, .B
             ref.component_sample_variance[c] = read_exr(conv, f"var_{c}")
+        ref.converged_near = read_exr(conv, "near")
     return ref
 
 
@@ -207,7 +213,9 @@ def _versions() -> dict:
 def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CONVERGED_SPP_PER_PASS,
                      iid_passes: int = IID_PASSES, seed0: int = 1000, progress=None):
     """Mean of independent jittered passes, the variance of that mean, and the i.i.d. per-sample variance,
-    each a dict over ``image`` and the components (integrator.COMPONENTS)."""
+    each a dict over ``image`` and the components (integrator.COMPONENTS); the mean's dict also has
+    ``near`` (H x W): the share of the samples with a ray that meets its surface nearer than a t_min a
+    tracer may choose (integrator.NEAR_T)."""
     keys = ("image",) + tuple(integrator.COMPONENTS)
     seconds = 0.0
     total = passes + iid_passes
@@ -215,12 +223,16 @@ def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CO
     def planes(r):
         return {"image": r.image, **r.components}
 
+    near = []
+
     def moments(n_passes, pass_spp, seed):
         nonlocal seconds
         s1 = {k: 0.0 for k in keys}
         s2 = {k: 0.0 for k in keys}
         for q in range(n_passes):
             r = render_whitted(scene, spp=pass_spp, pattern="jittered", seed=seed + q)
+            if pass_spp > 1:
+                near.append(r.aovs["near"])
             for k, a in planes(r).items():
                 a = a.astype(np.float64)
                 s1[k] = s1[k] + a
@@ -240,7 +252,9 @@ def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CO
     mean_var = {k: (pass_var[k] / passes).astype(np.float32) for k in keys}
     info = {"spp": passes * spp, "passes": passes, "spp_per_pass": spp, "pattern": "jittered",
             "iid_passes": iid_passes, "seeds": [seed0, seed0 + total - 1], "seconds": seconds}
-    return {k: mean[k].astype(np.float32) for k in keys}, mean_var, sample_var, info
+    mean = {k: mean[k].astype(np.float32) for k in keys}
+    mean["near"] = np.mean(near, axis=0).astype(np.float32)
+    return mean, mean_var, sample_var, info
 
 
 def measure_conditioning(scene: Scene, exact: np.ndarray, spp: int, components: dict | None = None):
@@ -295,6 +309,7 @@ def _render_set(scene: Scene, kinds, images: dict, d: Path, progress) -> None:
     if "converged" in kinds:
         mean, mean_var, var, info = render_converged(scene, progress=progress)
         extra = {f"var_{c}": var["image"][..., i] for i, c in enumerate("RGB")}
+        extra["near"] = mean["near"]
         extra.update({f"mvar_{c}": mean_var["image"][..., i] for i, c in enumerate("RGB")})
         for c in integrator.COMPONENTS:  # layers c.R, mvar_c.R and var_c.R, ...
             for i, ch in enumerate("RGB"):
@@ -302,6 +317,7 @@ def _render_set(scene: Scene, kinds, images: dict, d: Path, progress) -> None:
                 extra[f"mvar_{c}.{ch}"] = mean_var[c][..., i]
                 extra[f"var_{c}.{ch}"] = var[c][..., i]
         info["components"] = list(integrator.COMPONENTS)
+        info["near"] = {"t_min": list(integrator.near_t(scene)), "fraction": float((mean["near"] > 0).mean())}
         images["converged"] = {**info, **_store_image(d, "converged",
                                                       lambda p: write_exr(p, mean["image"], extra=extra))}
 

@@ -2,9 +2,11 @@
 
 Each fault is a bug a student might write, planted either in the built-in tracer's core (``tracer.FAULTS``,
 run through ``python -m tracer render --fault``) or in the worked example (``examples/numpy_whitted.py
---fault``), and gated through the documented external route. A third of them (``HELD_BACK``, every third
-name in sorted order, fixed before the rules were written) were kept out of the design of
-reference/diagnosis.py's rules, to measure how the rules do on faults they were not made for.
+--fault``), and gated through the documented external route. The faults came in sets (``SETS``), each
+written with the step it breaks before it was first gated, and each gated once before the rules of
+reference/diagnosis.py were refined on it: the rules were designed on the first (42), the second (20) named
+13 right when first gated, the third (14) 6; ``HELD_BACK`` is the fourth (11), gated after the last change
+to the rules.
 """
 from __future__ import annotations
 
@@ -61,8 +63,57 @@ FAULTS = [
     ("ex-jitter_half", "example", "jitter_half", "statistical", "sampling"),
     ("ex-srgb_output", "example", "srgb_output", "exact", "encoding"),
     ("ex-bgr_channels", "example", "bgr_channels", "exact", "encoding"),
+    # The second set: written, with the step each breaks, after the rules were last changed, and gated once.
+    ("core-falloff_linear", "core", "falloff_linear", "exact", "lambert"),
+    ("core-mirror_squared", "core", "mirror_squared", "exact", "mirror"),
+    ("core-ambient_no_albedo", "core", "ambient_no_albedo", "exact", "ambient"),
+    ("core-fresnel_cos_i", "core", "fresnel_cos_i", "exact", "fresnel"),
+    ("ex-flip_x", "example", "flip_x", "exact", "camera"),
+    ("ex-aspect_ignored", "example", "aspect_ignored", "exact", "camera"),
+    ("ex-sphere_near_only", "example", "sphere_near_only", "exact", "intersection"),
+    ("ex-triangle_culled", "example", "triangle_culled", "exact", "intersection"),
+    ("ex-albedo_grey", "example", "albedo_grey", "exact", "lambert"),
+    ("ex-shadow_first_light", "example", "shadow_first_light", "exact", "shadows"),
+    ("ex-shadow_unit_tmax", "example", "shadow_unit_tmax", "exact", "shadows"),
+    ("ex-reflect_sign", "example", "reflect_sign", "exact", "mirror"),
+    ("ex-mirror_plus_diffuse", "example", "mirror_plus_diffuse", "exact", "mirror"),
+    ("ex-refract_normal_unflipped", "example", "refract_normal_unflipped", "exact", "refraction"),
+    ("ex-fresnel_swapped", "example", "fresnel_swapped", "exact", "fresnel"),
+    ("ex-tir_refracts", "example", "tir_refracts", "exact", "tir"),
+    ("ex-depth_background", "example", "depth_background", "exact", "depth"),
+    ("ex-jitter_shared", "example", "jitter_shared", "statistical", "sampling"),
+    ("ex-gamma_22", "example", "gamma_22", "exact", "encoding"),
+    ("ex-clamp_output", "example", "clamp_output", "exact", "encoding"),
+    # The third set: written, with the step each breaks, after the rules' second round, and gated once.
+    ("ex-pixel_y_offset", "example", "pixel_y_offset", "exact", "camera"),
+    ("ex-rect_v_ignored", "example", "rect_v_ignored", "exact", "intersection"),
+    ("ex-sphere_radius_squared", "example", "sphere_radius_squared", "exact", "intersection"),
+    ("ex-checker_scale_double", "example", "checker_scale_double", "exact", "lambert"),
+    ("ex-ambient_squared", "example", "ambient_squared", "exact", "ambient"),
+    ("ex-shadow_ignores_spheres", "example", "shadow_ignores_spheres", "exact", "shadows"),
+    ("ex-reflect_about_up", "example", "reflect_about_up", "exact", "mirror"),
+    ("ex-refract_cos_signed", "example", "refract_cos_signed", "exact", "refraction"),
+    ("ex-fresnel_rp_only", "example", "fresnel_rp_only", "exact", "fresnel"),
+    ("ex-tir_early", "example", "tir_early", "exact", "tir"),
+    ("ex-depth_mirror_only", "example", "depth_mirror_only", "exact", "depth"),
+    ("ex-centers_jittered", "example", "centers_jittered", "exact", "sampling"),
+    ("ex-jitter_one_stratum", "example", "jitter_one_stratum", "statistical", "sampling"),
+    ("ex-luma_only", "example", "luma_only", "exact", "encoding"),
+    # The fourth set: written, with the step each breaks, after the rules' third round, and gated once.
+    ("ex-eye_shifted", "example", "eye_shifted", "exact", "camera"),
+    ("ex-rect_u_half", "example", "rect_u_half", "exact", "intersection"),
+    ("ex-albedo_squared", "example", "albedo_squared", "exact", "lambert"),
+    ("ex-shadow_light_offset", "example", "shadow_light_offset", "exact", "shadows"),
+    ("ex-mirror_reflectance_half", "example", "mirror_reflectance_half", "exact", "mirror"),
+    ("ex-refract_eta_squared", "example", "refract_eta_squared", "exact", "refraction"),
+    ("ex-fresnel_no_square", "example", "fresnel_no_square", "exact", "fresnel"),
+    ("ex-depth_off_by_two", "example", "depth_off_by_two", "exact", "depth"),
+    ("ex-jitter_x_only", "example", "jitter_x_only", "statistical", "sampling"),
+    ("ex-gamma_18", "example", "gamma_18", "exact", "encoding"),
+    ("ex-ambient_times_two", "example", "ambient_times_two", "exact", "ambient"),
 ]
-HELD_BACK = {name for i, name in enumerate(sorted(f[0] for f in FAULTS)) if i % 3 == 2}
+SETS = (0, 42, 62, 76)  # where each set begins: the first, the second, the third, the fourth
+HELD_BACK = {f[0] for f in FAULTS[SETS[-1]:]}
 
 
 def command(where: str, fault: str) -> str:
@@ -78,14 +129,20 @@ UNSEEN = {
     "core-correlated_jitter": "correlated axes keep every pixel's mean unbiased; tests/test_sampler.py fails it",
     "ex-no_eta2": "with the camera and the lights outside closed glass, entering's 1 / eta^2 and leaving's eta^2 "
                   "cancel on every path of the canonical scenes",
+    "ex-jitter_shared": "the same offsets in every pixel leave each pixel a stratified, unbiased estimate: only the "
+                        "pixels' correlation shows it, which no per-pixel test sees (tests/test_sampler.py holds the "
+                        "built-in tracer's sequences apart, FAULT_SHARED_SEQUENCE)",
 }
 # Faults the diagnosis names wrongly today, each with the step it gives: kept visible (the test is strict
-# about them too, so a fix is noticed). All four are held back: the rules were not made from them.
+# about them too, so a fix is noticed).
 MISNAMED: dict[str, str | None] = {
-    "core-frustum_drop_leaf": "lambert",  # holes in the knot at 16 spp read as lit pixels too bright
-    "ex-rect_wide": "mirror",  # wider rectangles show first in what the mirrors see
-    "ex-no_falloff": "encoding",  # light without 1/r^2 fits one curve of the reference's values
-    "ex-tir_half": "fresnel",  # half of the totally reflected light: a weight, as Fresnel's are
+    # Triangles hit from the front only: every ray inside the glass prism leaves it unbent, as light past the
+    # critical angle does when TIR is skipped. glass_prism is the one canonical scene with that glass, and
+    # there the two faults give the same picture.
+    "ex-triangle_culled": "tir",
+    # Every sample in the first quarter of the pixel: in a mean over jittered samples that is the picture moved
+    # by 3/8 pixel, as a camera shifted by as much would move it.
+    "ex-jitter_one_stratum": "camera",
 }
 
 

@@ -96,3 +96,33 @@ def test_shadow_rays_past_the_light_are_the_shadow_step_and_leave_the_background
     assert v["diagnosis"]["step"] == "shadows" and results["diagnosis"]["step"] == "shadows"
     assert not any(c["region"] == "background" and not c["passed"] for c in v["checks"])
     assert r.stdout.lstrip().startswith("most likely wrong: shadow rays")
+
+
+def test_light_brighter_by_other_causes_is_not_read_as_srgb():
+    """sRGB decodes back to the reference itself; light made brighter by a fault (here by its distance
+    squared, as a point light without its 1/r^2 falloff) only comes closer when decoded."""
+    s = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
+    ref = store.load(s, kinds=("exact",)).exact.astype(np.float64)
+    from scenes.images import srgb_encode
+    y, x = np.mgrid[0:ref.shape[0], 0:ref.shape[1]]
+    r2 = (1 + ((x - 128.0) ** 2 + (y - 40.0) ** 2) / 4000.0)[..., None]
+    assert not evidence.encoding((ref * r2).astype(np.float32), ref)["srgb"]
+    assert evidence.encoding((srgb_encode(ref) / 255.0).astype(np.float32), ref)["srgb"]
+
+
+def test_outlines_name_the_kind_of_shape_whose_outline_fails():
+    """Failing pixels on the background next to the rectangles, none next to the sphere: the rectangles'
+    outlines (a rectangle too wide); the same next to the sphere: the sphere's."""
+    from scipy import ndimage
+    s = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
+    aovs = store.load(s, kinds=("exact",)).aovs
+    k, pure = evidence._first_shape(aovs)
+    kinds = np.array([sh.kind for sh in s.shapes])
+    for kind in ("rectangle", "sphere"):
+        of_kind = pure & (k >= 0) & (kinds[np.maximum(k, 0)] == kind)
+        ring = ndimage.binary_dilation(of_kind, iterations=2) & pure & (k < 0)
+        ol = evidence.outlines(s, aovs, ring)
+        assert ol["share"] == 1.0
+        other = next(o for n, o in ol["kinds"].items() if n != kind)
+        # (a background pixel as near to the sphere as to the floor may go to either)
+        assert ol["kinds"][kind]["failing_pixels"] >= 0.95 * ring.sum() and other["failing_pixels"] <= 0.05 * ring.sum(), ol

@@ -67,11 +67,9 @@ VARIANTS = {
     "ties-last": "--ties last",
     "tir-strict": "--tir strict",
 }
-# Not yet explained, so not yet accepted (and kept visible: strict, a fix is noticed): with the start offset
-# along the ray, glass_prism's refraction component fails the statistical check (a t_min of 1e-4 x max(1, |p|):
-# its pass fraction by 24 pixels of 9568, 0.99749 against 0.9975, only 4 of them next to an ill-conditioned
-# pixel; a t_min of 1e-3: its bias test, too dark), while exact mode passes both.
-VARIANT_OPEN = {("tmin-relative", "jittered"), ("tmin-1e-3", "jittered")}
+# Open false alarms, kept visible (strict: a fix is noticed). None today: the t_min along the ray, which
+# failed glass_prism's statistical check, is accepted since the converged reference's near map (SPEC.md).
+VARIANT_OPEN: set[tuple[str, str]] = set()
 
 
 @pytest.mark.slow

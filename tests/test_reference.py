@@ -156,6 +156,29 @@ def test_every_stored_conditioning_mask_is_within_its_cap(path):
     # the range a correct tracer may give holds the reference itself, and is wider than the tolerance only in the mask
     for p in cond.below:
         assert (cond.below[p] <= 0).all() and (cond.above[p] >= 0).all(), p
+    # what statistical mode leaves out (the choices' pixels and the converged reference's near-surface map)
+    if path in scenes.canonical():
+        ref = store.load(s)
+        out = cond.offset | cond.cutoff | (ref.converged_near > 0)
+        assert out.mean() <= cap, f"{s.name}: statistical mode leaves out {out.mean():.2%} of the image, cap {cap:.0%}"
+
+
+def test_the_near_map_marks_rays_that_a_t_min_along_the_ray_skips(mi_variant):
+    """glass_prism's pixel (126, 93): one of its sub-pixel points has an internal ray that meets the next face
+    of the prism at t = 9.3e-5, and with a t_min of 1e-3 along the ray it leaves the prism instead. The near
+    AOV marks that pixel, and only pixels with secondary rays."""
+    from reference import integrator
+    from reference.raytree import ray_trees
+    s = scenes.load(ROOT / "scenes/canonical/glass_prism.toml")
+    point = (126.875, 93.375)
+    tree, skipped = ray_trees(s, [point]), ray_trees(s, [point], ray_start=("ray", 1e-3))
+    assert min(n["t"] for n in tree[0]["nodes"] if n["depth"] > 0 and n["t"] > 0) < 1e-3
+    assert abs(tree[0]["value"][2] - skipped[0]["value"][2]) > 1e-4  # it matters
+    r = render_whitted(s, spp=16, pattern="centers")
+    near = r.aovs["near"]
+    assert near[93, 126] > 0 and near.max() <= 1
+    assert ((r.aovs["refl"] + r.aovs["refr"])[near > 0] > 0).all()  # only where secondary rays are
+    assert integrator.near_t(s) == (1e-3, 1e-4)
 
 
 def test_the_cutoff_probe_brackets_every_cutoff(mi_variant):

@@ -18,7 +18,9 @@ FAULTS = {"no_shadows": _core.FAULT_NO_SHADOWS, "constant_fresnel": _core.FAULT_
           "correlated_jitter": _core.FAULT_CORRELATED_JITTER, "half_stratum": _core.FAULT_HALF_STRATUM,
           "shared_sequence": _core.FAULT_SHARED_SEQUENCE, "snell_inverted": _core.FAULT_SNELL_INVERTED,
           "reflection_tilt": _core.FAULT_REFLECTION_TILT, "shadow_no_offset": _core.FAULT_SHADOW_NO_OFFSET,
-          "frustum_drop_leaf": _core.FAULT_FRUSTUM_DROP_LEAF}
+          "frustum_drop_leaf": _core.FAULT_FRUSTUM_DROP_LEAF, "falloff_linear": _core.FAULT_FALLOFF_LINEAR,
+          "mirror_squared": _core.FAULT_MIRROR_SQUARED, "ambient_no_albedo": _core.FAULT_AMBIENT_NO_ALBEDO,
+          "fresnel_cos_i": _core.FAULT_FRESNEL_COS_I}
 # The image's components (SPEC.md, "Image components"): each sample's radiance split by the first specular
 # event of its path. They add up to the image.
 COMPONENTS = ("direct", "reflection", "refraction")

@@ -201,6 +201,10 @@ NB_MODULE(_core, m) {
     m.attr("FAULT_REFLECTION_TILT") = static_cast<uint32_t>(wt::kReflectionTilt);
     m.attr("FAULT_SHADOW_NO_OFFSET") = static_cast<uint32_t>(wt::kShadowNoOffset);
     m.attr("FAULT_FRUSTUM_DROP_LEAF") = static_cast<uint32_t>(wt::kFrustumDropLeaf);
+    m.attr("FAULT_FALLOFF_LINEAR") = static_cast<uint32_t>(wt::kFalloffLinear);
+    m.attr("FAULT_MIRROR_SQUARED") = static_cast<uint32_t>(wt::kMirrorSquared);
+    m.attr("FAULT_AMBIENT_NO_ALBEDO") = static_cast<uint32_t>(wt::kAmbientNoAlbedo);
+    m.attr("FAULT_FRESNEL_COS_I") = static_cast<uint32_t>(wt::kFresnelCosI);
     nb::class_<CoreScene>(m, "Scene", "A flattened scene with its BVH built.")
         .def(nb::init<In2<double, 14>, In2<double, 10>, In2<double, 7>, In2<double, 4>, InI, In2<double, 14>,
                       InI, In2<double, 9>, InI, InI, int, int, int>(),

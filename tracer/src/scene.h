@@ -40,6 +40,10 @@ enum Fault : uint32_t {
     kReflectionTilt = 64,   // reflected directions tilted by 0.05 towards +y (about 3 degrees)
     kShadowNoOffset = 128,  // shadow rays start on the surface itself (self-shadowing acne)
     kFrustumDropLeaf = 256, // each cell's frustum list loses its last leaf (pixels.h): what its test must see
+    kFalloffLinear = 512,   // a point light falls off as 1 / r, not 1 / r^2
+    kMirrorSquared = 1024,  // a mirror's reflectance applied twice
+    kAmbientNoAlbedo = 2048,  // ambient light added without the surface's albedo
+    kFresnelCosI = 4096,    // Fresnel's equations with cos(theta_i) for cos(theta_t)
 };
 
 // The three parts of every sample's radiance, split by the first specular event of its path (SPEC.md,

@@ -321,7 +321,7 @@ struct TileTracer {
     void shade_diffuse(int depth, Mask lanes, const V3& w, const V3& origin, const V3& nf, const V3& albedo, int comp) {
         const Vec3& amb = s.settings.ambient;
         const V3 wa = w * albedo;
-        add(lanes, wa * V3::splat(amb.x, amb.y, amb.z), comp);
+        add(lanes, ((s.settings.faults & kAmbientNoAlbedo) ? w : wa) * V3::splat(amb.x, amb.y, amb.z), comp);
         Packet& sp = shadow;
         for (size_t li = 0; li < s.lights.size(); ++li) {
             const Light& light = s.lights[li];
@@ -337,7 +337,7 @@ struct TileTracer {
                 const V inv = rsqrt(d2);
                 dist = d2 * inv;
                 l = to * inv;
-                falloff = inv * inv;
+                falloff = (s.settings.faults & kFalloffLinear) ? inv : inv * inv;
             }
             const V cos_theta = dot(nf, l);
             sp.active = lanes & (cos_theta > V(0.0));  // else the light is behind this side of the surface
@@ -431,8 +431,9 @@ struct TileTracer {
             const V sin2_t = eta * eta * max(V(0.0), V(1.0) - cos_i * cos_i);
             const Mask transmits = sin2_t < V(1.0);  // else total internal reflection
             const V cos_t = sqrt(max(V(0.0), V(1.0) - sin2_t));
-            const V rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t);
-            const V rp = (n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t);
+            const V cos_f = (s.settings.faults & kFresnelCosI) ? cos_i : cos_t;
+            const V rs = (n1 * cos_i - n2 * cos_f) / (n1 * cos_i + n2 * cos_f);
+            const V rp = (n2 * cos_i - n1 * cos_f) / (n2 * cos_i + n1 * cos_f);
             F = select(transmits, V(0.5) * (rs * rs + rp * rp), V(1.0));
             if (s.settings.faults & kConstantFresnel) F = select(transmits, V(0.1), V(1.0));
             reflect |= glass & (F > V(0.0));
@@ -451,7 +452,7 @@ struct TileTracer {
             V(std::numeric_limits<double>::infinity()).store(T.p.tmax);
             (w * ((V(1.0) - F) * eta * eta)).store(T.w[0], T.w[1], T.w[2]);
         }
-        const V3 rw = select(glass, w * F, w * reflectance);
+        const V3 rw = select(glass, w * F, w * ((s.settings.faults & kMirrorSquared) ? reflectance * reflectance : reflectance));
         rw.store(R.w[0], R.w[1], R.w[2]);
         const Mask refract0 = refract, reflect0 = reflect;
         // The tree's bounds (geometry.h): too light a branch is not traced, nor one past the budget.
