@@ -8,7 +8,8 @@ A deterministic pattern is not an unbiased estimator of a pixel's mean, so it is
 
 Placeholders in the template: ``{scene}`` (the TOML file), ``{scene_json}`` (the JSON export, every default
 filled in, meshes inline), ``{out}`` (the linear RGB EXR to write), ``{spp}``, ``{seed}``, ``{pattern}``,
-``{width}``, ``{height}``. Values are shell-quoted; the command runs through the shell.
+``{width}``, ``{height}``; ``{{`` and ``}}`` are literal braces. Values are shell-quoted (do not quote them
+again); the command runs through /bin/sh, under reference/supervise.py: nothing it starts outlives it.
 
 The EXR may also hold the image's components (SPEC.md, "Image components") as layers ``direct.R/G/B``,
 ``reflection.R/G/B`` and ``refraction.R/G/B``; the gate then compares each one with the reference's.
@@ -20,11 +21,8 @@ of R, G and B.
 """
 from __future__ import annotations
 
-import os
 import shlex
-import signal
 import string
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,7 +58,7 @@ class Tracer:
     def __post_init__(self):
         if self.pattern is not None and self.pattern not in PATTERNS:
             raise UsageError(f"--pattern: must be one of {', '.join(PATTERNS)} (got {self.pattern!r})")
-        fields = {f for _, f, _, _ in string.Formatter().parse(self.command) if f is not None}
+        fields = template_fields(self.command, "--tracer-cmd")
         unknown = sorted(fields - set(PLACEHOLDERS))
         if unknown:
             raise UsageError(f"--tracer-cmd: unknown placeholder {{{unknown[0]}}} (known: "
@@ -73,8 +71,9 @@ class Tracer:
             raise UsageError(f"--spp: must be from 1 to 65536 (got {self.spp})")
         if self.spp is not None and self.effective_pattern == "centers" and round(self.spp ** 0.5) ** 2 != self.spp:
             raise UsageError(f"--spp: the centers pattern needs a perfect square (got {self.spp})")
-        if not self.timeout > 0:
-            raise UsageError(f"--tracer-timeout: must be positive (got {self.timeout})")
+        from .supervise import MAX_TIMEOUT
+        if not 0 < self.timeout <= MAX_TIMEOUT:
+            raise UsageError(f"--tracer-timeout: seconds, more than 0 and at most {MAX_TIMEOUT:g} (got {self.timeout:g})")
         if self.tree_command is not None:
             check_tree_command(self.tree_command)
 
@@ -123,23 +122,18 @@ class Tracer:
         return read_image(out, scene), read_components(out, scene), seconds
 
     def _call(self, cmd: str) -> float:
-        """Runs one command under the timeout (its whole process group killed past it); the seconds taken."""
-        import time
-        t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, shell=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                errors="replace", start_new_session=True, stdin=subprocess.DEVNULL)
-        try:
-            _, err = proc.communicate(timeout=self.timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)  # the whole process group: the shell and what it started
-            proc.communicate()
-            raise TracerError(f"timed out after {self.timeout:g} s (--tracer-timeout): {cmd}") from None
-        seconds = time.perf_counter() - t0
-        if proc.returncode != 0:
-            tail = " | ".join(line for line in err.strip().splitlines()[-3:]) or "no stderr"
-            what = "not found" if proc.returncode == 127 else f"exited {proc.returncode}"
+        """Runs one command under the timeout (reference/supervise.py: judged when it exits, everything it
+        started killed then); the seconds taken."""
+        from . import supervise
+        r = supervise.run(cmd, self.timeout)
+        if r.returncode is None:
+            raise TracerError(f"timed out after {self.timeout:g} s (--tracer-timeout): {supervise.clean(cmd)}")
+        if r.returncode != 0:
+            tail = " | ".join(line for line in r.stderr.strip().splitlines()[-3:]) or "no stderr"
+            what = ("not found" if r.returncode == 127 else f"killed by signal {-r.returncode}" if r.returncode < 0
+                    else f"exited {r.returncode}")
             raise TracerError(f"command {what}: {tail[-400:]}")
-        return seconds
+        return r.seconds
 
     def tree(self, scene, folder: Path, *, x: int, y: int, sample: int, spp: int, seed: int = 0) -> dict:
         """Runs the tree command for one camera sample; returns its checked tree (reference.usertree). Its
@@ -168,9 +162,26 @@ class Tracer:
             raise TracerError(str(exc).replace(str(out), out.name)) from None
 
 
+def template_fields(command: str, option: str) -> set[str]:
+    """The placeholders of a command template, or one UsageError line for a malformed one."""
+    try:
+        parsed = list(string.Formatter().parse(command))
+    except ValueError as exc:
+        raise UsageError(f"{option}: {exc} (write {{{{ and }}}} for a literal brace)") from None
+    fields = set()
+    for _, name, spec, conv in parsed:
+        if name is None:
+            continue
+        if spec or conv:
+            raise UsageError(f"{option}: placeholder {{{name}{'!' + conv if conv else ''}{':' + spec if spec else ''}}} "
+                             f"takes no format or conversion: write {{{name}}}")
+        fields.add(name)
+    return fields
+
+
 def check_tree_command(command: str) -> None:
     """A --tree-cmd that can work: known placeholders, and {tree}, {x}, {y}, {sample} and the scene."""
-    fields = {f for _, f, _, _ in string.Formatter().parse(command) if f is not None}
+    fields = template_fields(command, "--tree-cmd")
     unknown = sorted(fields - set(TREE_PLACEHOLDERS))
     if unknown:
         raise UsageError(f"--tree-cmd: unknown placeholder {{{unknown[0]}}} (known: "
@@ -195,6 +206,7 @@ def read_image(path: Path, scene) -> np.ndarray:
                           "write linear radiance to an OpenEXR file")
     if not head.startswith(EXR_MAGIC):
         raise TracerError(f"{path.name} is not an EXR file (it starts with {head[:4]!r})")
+    check_header(path, scene)
     try:
         img = read_exr(path)
     except ImageError as exc:
@@ -211,6 +223,30 @@ def read_image(path: Path, scene) -> np.ndarray:
     if (img < 0).any():
         raise TracerError(f"{path.name} has {int((img < 0).any(-1).sum())} pixels of negative radiance")
     return img
+
+
+def check_header(path: Path, scene) -> None:
+    """What the EXR's header says, checked before a pixel is decoded: its size, one part, float channels at
+    full resolution (a header that declares 100000 x 100000 pixels is refused here, in bytes read)."""
+    from scenes.images import ImageError, exr_header
+    try:
+        h = exr_header(path)
+    except ImageError as exc:
+        raise TracerError(str(exc).replace(str(path), path.name)) from None
+    w, ht = scene.camera.width, scene.camera.height
+    if (h["width"], h["height"]) != (w, ht):
+        raise TracerError(f"{path.name} is {h['width']} x {h['height']} pixels; the scene is {w} x {ht}")
+    if h["deep"] or h["parts"] != 1:
+        raise TracerError(f"{path.name} has {h['parts']} parts{' of deep data' if h['deep'] else ''}: write one "
+                          "scanline or tiled part holding RGB and the component layers")
+    if h.get("subsampled"):
+        raise TracerError(f"{path.name}: channel {h['subsampled'][0]} is subsampled; write every channel at full "
+                          "resolution")
+    bad = sorted(c for c, t in h["channels"].items() if t not in ("half", "float") and
+                 (c in "RGB" or c.split(".")[0] in COMPONENTS))
+    if bad:
+        raise TracerError(f"{path.name}: channel {bad[0]} holds {h['channels'][bad[0]]} values; radiance is half or "
+                          "float")
 
 
 def read_components(path: Path, scene) -> dict | None:

@@ -30,14 +30,16 @@ def main(argv=None) -> int:
                     help="skip the quick speed-accuracy sweep and the stability sweeps (the gate only)")
     g = ap.add_argument_group("another tracer")
     g.add_argument("--tracer-cmd", help='gate this command instead of the built-in tracer, e.g. '
-                   '"prog {scene_json} {out} --spp {spp}"')
+                   '"prog {scene_json} {out} --spp {spp}": run through /bin/sh with the placeholders already '
+                   'shell-quoted (do not quote them again; {{ and }} are literal braces)')
     g.add_argument("--pattern", choices=("centers", "jittered"),
                    help="its sample pattern: centers (gated exact) or jittered (gated statistically); "
                         "undeclared: centers is assumed and the report says so")
     g.add_argument("--label", default="external", help="its name in the report (letters, digits, - and _)")
     g.add_argument("--spp", type=int, help="samples per pixel asked of it (default: the scene's own for "
                    "centers, gate.toml's for jittered)")
-    g.add_argument("--tracer-timeout", type=float, default=600.0, help="seconds per scene before it is killed")
+    g.add_argument("--tracer-timeout", type=float, default=600.0,
+                   help="seconds per scene before it and everything it started are killed (default 600)")
     g.add_argument("--tree-cmd", help='its ray tree of one camera sample, e.g. "prog {scene_json} --tree {tree} '
                                       '--pixel {x} {y} --sample {sample}": the report compares it node by node with '
                                       "the reference's at each failing check's worst pixels (SPEC.md, \"Your own ray tree\")")

@@ -64,6 +64,80 @@ def read_exr(path, channel: str = "RGB") -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
+EXR_PIXEL_TYPES = {0: "uint", 1: "half", 2: "float"}
+MAX_HEADER = 1 << 20  # bytes of attributes read at most
+
+
+def exr_header(path) -> dict:
+    """The first part's header of an EXR file, read from its bytes without decoding any pixel: ``width``,
+    ``height``, ``channels`` ({name: "uint" | "half" | "float"}), and the layout flags ``tiled``,
+    ``multipart`` and ``deep``. Raises ImageError for a file that is not an EXR or whose header is cut."""
+    import struct
+    path = Path(path)
+    with open(path, "rb") as f:
+        head = f.read(8)
+        if len(head) < 8 or head[:4] != b"\x76\x2f\x31\x01":
+            raise ImageError(f"{path}: not an EXR file")
+        flags = struct.unpack("<I", head[4:])[0]
+        data = f.read(MAX_HEADER)
+    out = {"tiled": bool(flags & 0x200), "deep": bool(flags & 0x800), "multipart": bool(flags & 0x1000),
+           "channels": {}, "width": None, "height": None}
+    pos = 0
+
+    def cstr():
+        nonlocal pos
+        end = data.find(b"\0", pos)
+        if end < 0:
+            raise ImageError(f"{path}: the EXR header is cut short")
+        s = data[pos:end].decode("latin-1")
+        pos = end + 1
+        return s
+
+    while True:
+        name = cstr()
+        if not name:
+            break
+        kind = cstr()
+        if pos + 4 > len(data):
+            raise ImageError(f"{path}: the EXR header is cut short")
+        size = struct.unpack_from("<i", data, pos)[0]
+        pos += 4
+        if size < 0 or pos + size > len(data):
+            raise ImageError(f"{path}: the EXR header is cut short")
+        value = data[pos:pos + size]
+        pos += size
+        if name == "dataWindow" and kind == "box2i" and size == 16:
+            x0, y0, x1, y1 = struct.unpack("<4i", value)
+            out["width"], out["height"] = x1 - x0 + 1, y1 - y0 + 1
+        elif name == "channels" and kind == "chlist":
+            q = 0
+            while q < len(value) and value[q] != 0:
+                end = value.index(b"\0", q)
+                ch = value[q:end].decode("latin-1")
+                q = end + 1
+                ptype, _, xs, ys = struct.unpack_from("<iiii", value, q)  # pLinear + 3 reserved in the second
+                q += 16
+                out["channels"][ch] = EXR_PIXEL_TYPES.get(ptype, f"type {ptype}")
+                if (xs, ys) != (1, 1):
+                    out.setdefault("subsampled", []).append(ch)
+    if out["width"] is None:
+        raise ImageError(f"{path}: the EXR header has no dataWindow")
+    if out["multipart"]:  # further headers follow the first, up to an empty one
+        parts = 1
+        try:
+            while pos < len(data) and data[pos] != 0:
+                while cstr():
+                    cstr()
+                    pos += 4 + struct.unpack_from("<i", data, pos)[0]
+                parts += 1
+        except struct.error:
+            raise ImageError(f"{path}: the EXR header is cut short") from None
+        out["parts"] = parts
+    else:
+        out["parts"] = 1
+    return out
+
+
 def component_channels(components: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """An image's components (SPEC.md, "Image components") as EXR layers: ``direct.R``, ``direct.G`` ..."""
     return {f"{c}.{ch}": components[c][..., i] for c in components for i, ch in enumerate("RGB")}

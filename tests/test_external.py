@@ -237,7 +237,7 @@ def test_bad_tracers_fail_their_scenes_and_the_report_is_still_written(tmp_path)
     (["--tracer-cmd", "prog {scene} {out}", "--label", "a b"], "--label"),
     (["--pattern", "centers"], "--tracer-cmd"),
     (["--tracer-cmd", "prog {scene} {out}", "--pattern", "halton"], "invalid choice"),
-    (["--tracer-cmd", "prog {scene} {out}", "--tracer-timeout", "-1"], "--tracer-timeout: must be positive"),
+    (["--tracer-cmd", "prog {scene} {out}", "--tracer-timeout", "-1"], "--tracer-timeout: seconds, more than 0"),
     (["--tracer-cmd", "prog {scene} {out}", "--spp", "0"], "--spp: must be from 1"),
 ])
 def test_usage_errors_exit_2_with_one_line(args, message, tmp_path):
