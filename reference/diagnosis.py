@@ -319,7 +319,9 @@ def _specular(rf, rr, materials, out) -> Diagnosis:
     if "mirror" not in materials:
         return out("tir", f"inside glass, the reflected light is {_sign(rf['bias'])}, the refracted light right: "
                           f"rays that should reflect totally")
-    if rf["to_black"] > 0.5 or rf["from_black"] > 0.5:
+    # The depth limit cuts the deep reflections only (measured: at most 13 % of facing_mirrors' reflected
+    # pixels fail for a limit one or two off); a mirror that sends every ray to the black sky fails 93 % to 99 %.
+    if (rf["to_black"] > 0.5 or rf["from_black"] > 0.5) and rf["failing"] < 0.5:
         return out("depth", "reflections go black where the reference still sees something, or show something "
                             "where it is black: the ray tree ends at the wrong depth")
     return out("mirror", f"the mirror-reflected light is wrong ({_pct(rf['failing'])}, {_sign(rf['bias'])})")
