@@ -124,12 +124,23 @@ def run(cmd: str, timeout: float, cwd: Path | None = None) -> Result:
     _become_subreaper()
     token = uuid.uuid4().hex
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, shell=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, start_new_session=True, cwd=cwd,
-                            env={**os.environ, TOKEN_VAR: token})
-    tail = _Tail(proc.stderr, STDERR_TAIL)
+    # Ctrl-C between the fork and the moment the kill below is armed would leave the child running: it is
+    # held back until then (in the main thread, where Python delivers it) and raised inside the try.
+    held: list[int] = []
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, lambda *_: held.append(1)) if main else None
+    try:
+        proc = subprocess.Popen(cmd, shell=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, start_new_session=True, cwd=cwd,
+                                env={**os.environ, TOKEN_VAR: token})
+        tail = _Tail(proc.stderr, STDERR_TAIL)
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
     code = None
     try:
+        if held:
+            raise KeyboardInterrupt
         try:
             code = proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
