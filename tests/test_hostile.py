@@ -40,28 +40,28 @@ def marker_sleep(seconds: int) -> tuple[str, str]:
 def test_a_child_that_keeps_the_pipes_open_does_not_hold_the_run(tmp_path):
     """The tracer exits 0 with a good image and leaves a background child holding its stdout and stderr:
     judged when it exits, not when the pipes close, and the child is gone after the scene."""
-    m, sleeper = marker_sleep(60)
+    m, sleeper = marker_sleep(300)
     t0 = time.monotonic()
     r, results = main_job(tmp_path, f"({sleeper} &); {BUILTIN}", "--pattern", "centers", "--no-sweeps",
-                          "--tracer-timeout", "30", scenes_=[SCENE])
+                          "--tracer-timeout", "200", scenes_=[SCENE])
     took = time.monotonic() - t0
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    assert results["scenes"][0]["passed"] and took < 30, took
+    assert results["scenes"][0]["passed"] and took < 150, took  # the job itself: 10 to 30 s
     assert not alive(m), "the background child outlived its scene"
 
 
 def test_the_timeout_bounds_the_scene_even_when_a_child_leaves_the_group(tmp_path):
     """setsid puts a child in a session of its own, out of reach of the group kill: the scene still ends
     within the timeout (plus a second), as a timeout, and nothing is left running."""
-    m, sleeper = marker_sleep(60)
+    m, sleeper = marker_sleep(300)
     t0 = time.monotonic()
-    r, results = main_job(tmp_path, f"setsid {sleeper} & sleep 60; {BUILTIN}", "--pattern", "centers",
+    r, results = main_job(tmp_path, f"setsid {sleeper} & sleep 300; {BUILTIN}", "--pattern", "centers",
                           "--no-sweeps", "--tracer-timeout", "3", scenes_=[SCENE])
     took = time.monotonic() - t0
     assert r.returncode == 1 and "timed out after 3 s" in r.stdout, r.stdout[-2000:]
     scene_s = results["scenes"][0]
     assert any("timed out" in e for e in scene_s["errors"])
-    assert took < 3 + 25, took  # the timeout, a second, and the job's own start and report
+    assert took < 3 + 100, took  # the timeout, a second, and the job's own start and report (10 to 30 s)
     assert not alive(m)
 
 
