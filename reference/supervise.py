@@ -151,9 +151,7 @@ def run(cmd: str, timeout: float, cwd: Path | None = None) -> Result:
             proc.wait(timeout=1.0)
         except subprocess.TimeoutExpired:
             pass
+        # The reader thread ends at the pipe's end; the pipe is not closed here, as closing a file another
+        # thread reads waits for that read.
         err = tail.text(wait=0.5)
-        try:
-            proc.stderr.close()
-        except OSError:
-            pass
     return Result(code, err, time.perf_counter() - t0)
