@@ -111,7 +111,6 @@ def outlines(scene, aovs: dict, fail: np.ndarray) -> dict | None:
     if not fail.any() or not scene.shapes:
         return None
     k, pure = _first_shape(aovs)
-    kind = np.array([s.kind for s in scene.shapes] + ["background"])
     shape = np.where(pure, k, -2)  # -2: mixed
     solid = shape >= 0
     if not solid.any():

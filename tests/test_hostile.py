@@ -6,7 +6,6 @@ import os
 import signal
 import struct
 import subprocess
-import sys
 import time
 import uuid
 
@@ -94,8 +93,8 @@ def test_megabytes_of_output_are_not_kept(tmp_path):
     """200 MB on stdout and 200 MB on stderr: the run's memory does not grow with them, and the error line
     holds only the tail."""
     flood = f"{PY} -c \"import sys; b = b'x' * (1 << 20); [sys.stdout.buffer.write(b) or sys.stderr.buffer.write(b) for _ in range(200)]\""
-    code = (f"import resource, subprocess, sys; r = subprocess.run(sys.argv[1:], capture_output=True); "
-            f"print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(r.returncode)")
+    code = ("import resource, subprocess, sys; r = subprocess.run(sys.argv[1:], capture_output=True); "
+            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(r.returncode)")
     out = tmp_path / "r"
     r = subprocess.run([PY, "-c", code, PY, "-m", "reports", str(SCENE), "--out", str(out), "--path-spp", "0",
                         "--no-sweeps", "--tracer-cmd", f"{flood}; {BUILTIN}"], cwd=ROOT, capture_output=True,
