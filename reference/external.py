@@ -21,6 +21,7 @@ of R, G and B.
 """
 from __future__ import annotations
 
+import re
 import shlex
 import string
 from dataclasses import dataclass
@@ -36,6 +37,9 @@ EXR_MAGIC = b"\x76\x2f\x31\x01"
 PNG_MAGIC = b"\x89PNG"
 DEFAULT_TIMEOUT = 600.0
 COMPONENTS = ("direct", "reflection", "refraction")  # the optional layers (reference.gate.COMPONENTS)
+
+
+LABEL = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 class TracerError(RuntimeError):
@@ -56,6 +60,9 @@ class Tracer:
     tree_command: str | None = None  # writes one sample's ray tree to {tree}: explain compares it node by node
 
     def __post_init__(self):
+        if not isinstance(self.label, str) or not LABEL.fullmatch(self.label):
+            # the label names folders (out/gate/<scene>/<label>): never a path of its own
+            raise UsageError(f"--label: letters, digits, '-' and '_' only, at most 64 (got {self.label!r})")
         if self.pattern is not None and self.pattern not in PATTERNS:
             raise UsageError(f"--pattern: must be one of {', '.join(PATTERNS)} (got {self.pattern!r})")
         fields = template_fields(self.command, "--tracer-cmd")

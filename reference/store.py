@@ -49,13 +49,15 @@ KINDS = ("exact", "converged")
 
 
 def scene_key(path: Path) -> str:
-    """'canonical/mirror_sphere' for scenes/canonical/mirror_sphere.toml."""
+    """'canonical/mirror_sphere' for scenes/canonical/mirror_sphere.toml; a scene file elsewhere is keyed by
+    its full path ('other/glass-1a2b3c4d5e6f'), so that two files of one name never share a reference."""
     path = Path(path).resolve()
     try:
         rel = path.relative_to(scenes.ROOT)
         return str(rel.with_suffix(""))
     except ValueError:
-        return f"other/{path.stem}"
+        import hashlib
+        return f"other/{path.stem}-{hashlib.sha256(str(path).encode()).hexdigest()[:12]}"
 
 
 def store_root() -> Path:

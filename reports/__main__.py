@@ -22,7 +22,11 @@ def main(argv=None) -> int:
         return explain.main(argv[1:])
     ap = argparse.ArgumentParser(prog="python -m reports", description=__doc__.splitlines()[0])
     ap.add_argument("scenes", nargs="*", help="scene files (default: every canonical scene)")
-    ap.add_argument("--out", default=str(Path("out") / "report"), help="report folder (default: out/report)")
+    ap.add_argument("--out", default=str(Path("out") / "report"),
+                    help="report folder (default: out/report); the new report is built beside it and replaces it "
+                         "whole when complete")
+    ap.add_argument("--force", action="store_true",
+                    help="replace --out even when it holds something other than an earlier report")
     ap.add_argument("--update-references", action="store_true", help="re-render stale references first")
     ap.add_argument("--path-spp", type=int, default=64, help="spp of the path-traced comparison (0: skip it)")
     ap.add_argument("--threads", type=int, default=None)
@@ -49,17 +53,12 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # argparse's own usage errors already exit 2
         return int(exc.code or 0)
 
-    import re
-
     import scenes
     from reference import external
     from . import build, html, junit
 
     tracer = None
     if args.tracer_cmd is not None:
-        if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", args.label):
-            print(f"--label: letters, digits, '-' and '_' only (got {args.label!r})", file=sys.stderr)
-            return 2
         try:
             tracer = external.Tracer(args.tracer_cmd, pattern=args.pattern, label=args.label, spp=args.spp,
                                      timeout=args.tracer_timeout, tree_command=args.tree_cmd)
@@ -76,17 +75,25 @@ def main(argv=None) -> int:
         print(f"{missing[0]}: file does not exist", file=sys.stderr)
         return 2
     out = Path(args.out)
+    if args.junit_xml and Path(args.junit_xml).is_dir():
+        print(f"--junit-xml {args.junit_xml}: is a folder, not a file", file=sys.stderr)
+        return 2
     try:
-        results = build.run(paths, build.Options(out=out, update_references=args.update_references,
-                                                 path_spp=args.path_spp, threads=args.threads, tracer=tracer,
-                                                 sweeps=not args.no_sweeps))
+        with build.staged(out, force=args.force) as stage:
+            results = build.run(paths, build.Options(out=stage, update_references=args.update_references,
+                                                     path_spp=args.path_spp, threads=args.threads, tracer=tracer,
+                                                     sweeps=not args.no_sweeps))
+            html.write(results, stage)
     except build.ReportError as exc:
         print(exc, file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print("interrupted: the earlier report, if any, is left as it was", file=sys.stderr)
         return 130
-    index = html.write(results, out)
+    except OSError as exc:
+        print(f"--out {out}: cannot write the report ({exc.strerror or exc})", file=sys.stderr)
+        return 2
+    index = out / "index.html"
     if args.junit_xml:
         try:
             junit.write(results, Path(args.junit_xml))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import glob
 import json
 import os
 import platform
@@ -40,6 +41,93 @@ def prepare_folder(out: Path, force: bool = False) -> None:
         shutil.rmtree(out)
     out.mkdir(parents=True)
     (out / MARKER).write_text("made by python -m reports; replaced on every run\n")
+
+
+def check_folder(out: Path, force: bool = False) -> None:
+    """Everything about ``--out`` that can be refused before anything runs, each as one line."""
+    if out.is_symlink():
+        raise ReportError(f"--out {out}: is a symbolic link; give the folder itself")
+    if out.exists() and not out.is_dir():
+        raise ReportError(f"--out {out}: is a file, not a folder")
+    if out.is_dir():
+        try:
+            contents = any(out.iterdir())
+        except OSError as exc:
+            raise ReportError(f"--out {out}: cannot be read ({exc.strerror or exc})") from None
+        if contents and not (out / MARKER).exists() and not force:
+            raise ReportError(f"--out {out}: is not empty and holds no earlier report: choose another --out "
+                              f"(or pass --force to replace its contents)")
+    parent = out.absolute().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ReportError(f"--out {out}: its folder {parent} cannot be made ({exc.strerror or exc})") from None
+    if not parent.is_dir():
+        raise ReportError(f"--out {out}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ReportError(f"--out {out}: {parent} is not writable (the report is built beside the old one)")
+    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
+        raise ReportError(f"--out {out}: is not writable, so the old report cannot be replaced")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swaps two paths in one step (Linux renameat2 RENAME_EXCHANGE); False where that is not available."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        f = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    f.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    return f(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
+def put_in_place(new: Path, out: Path) -> None:
+    """Replaces ``out`` with the finished ``new`` whole: the old report stays readable until the new one
+    is complete, and a reader never sees a folder in between (an atomic exchange where the system has one)."""
+    if not out.exists():
+        os.rename(new, out)
+        return
+    if _exchange(new, out):
+        shutil.rmtree(new, ignore_errors=True)  # now the old report
+        return
+    old = out.parent / f".{out.name}.old-{os.getpid()}"
+    os.rename(out, old)
+    os.rename(new, out)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def staged(out: Path, force: bool = False):
+    """A fresh folder beside ``out`` to build the report in, put in place when the block ends well and
+    removed when it does not (an error, Ctrl-C). Leftovers of runs killed outright are swept first."""
+    check_folder(out, force)
+    parent = out.absolute().parent
+    for kind in ("new", "old"):
+        for p in parent.glob(f".{glob.escape(out.name)}.{kind}-*"):
+            pid = p.name.rsplit("-", 1)[-1]
+            if pid.isdigit() and not _pid_alive(int(pid)):
+                shutil.rmtree(p, ignore_errors=True)
+    new = parent / f".{out.name}.new-{os.getpid()}"
+    shutil.rmtree(new, ignore_errors=True)
+    new.mkdir()
+    try:
+        yield new
+    except BaseException:
+        shutil.rmtree(new, ignore_errors=True)
+        raise
+    put_in_place(new, out)
 
 
 def git_commit() -> str | None:
@@ -153,11 +241,28 @@ def _mitsuba_timing(scene) -> dict:
             "samples_per_second": scene.camera.width * scene.camera.height * warm.spp / warm.seconds}
 
 
-def run_scene(path: Path, opts: Options, bar=None) -> dict:
+def page_names(paths: list[Path]) -> list[str]:
+    """Each scene's name in the report, and its page's: the file name, unless two scenes of the run share
+    it (the same file name in two folders), when the folder's name and a digest of the full path join it."""
+    import hashlib
+    stems = [Path(p).stem for p in paths]
+    out = []
+    for p, stem in zip(paths, stems):
+        if stems.count(stem) == 1:
+            out.append(stem)
+        else:
+            rp = Path(p).resolve()
+            digest = hashlib.sha256(str(rp).encode()).hexdigest()[:8]
+            out.append(f"{rp.parent.name}-{stem}-{digest}")
+    return out
+
+
+def run_scene(path: Path, opts: Options, bar=None, page: str | None = None) -> dict:
     from reference import gate, regions, store
     rp = path.resolve()
+    page = page or path.stem
     entry: dict = {"path": str(rp.relative_to(ROOT)) if rp.is_relative_to(ROOT) else str(path),
-                   "name": path.stem, "passed": False, "errors": [], "verdicts": {}}
+                   "name": page, "passed": False, "errors": [], "verdicts": {}}
     try:
         scene = scenes.load(path)
     except scenes.SceneError as exc:
@@ -180,7 +285,7 @@ def run_scene(path: Path, opts: Options, bar=None) -> dict:
     entry["reference"] = {k: ref.meta.get(k) for k in ("mitsuba", "drjit", "variant", "created")}
     entry["reference"]["exact_spp"] = ref.meta["images"]["exact"]["spp"]
     entry["reference"]["converged_spp"] = ref.meta["images"]["converged"]["spp"]
-    folder = opts.out / "scenes" / scene.name
+    folder = opts.out / "scenes" / page
     passed = True
     modes = ("exact", "statistical") if opts.tracer is None else (opts.tracer.mode,)
     for mode in modes:
@@ -338,9 +443,9 @@ def run(paths: list[Path], opts: Options) -> dict:
                "tracer": tracer_info(opts), "scenes": []}
     with _phase(f"gate: {len(paths)} scenes, tracer and references", phases):
         bar = tqdm(paths, desc="scenes", unit="scene", disable=None, file=sys.stderr)
-        for p in bar:
-            bar.set_postfix_str(p.stem)
-            results["scenes"].append(run_scene(Path(p), opts, bar))
+        for p, page in zip(bar, page_names(paths)):
+            bar.set_postfix_str(page)
+            results["scenes"].append(run_scene(Path(p), opts, bar, page))
         bar.close()
     results["summary"] = {"scenes": len(results["scenes"]), "passed": sum(s["passed"] for s in results["scenes"]),
                           "failed": sum(not s["passed"] for s in results["scenes"])}

@@ -490,6 +490,9 @@ def main(argv=None) -> int:
         args = ap.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
+    if not 0 <= args.seed < 2 ** 63:  # the core's seed is an unsigned 64-bit integer, as tracer render checks
+        print(f"--seed: must be from 0 to 2^63 - 1 (got {args.seed})", file=sys.stderr)
+        return 2
     import scenes
     import tracer
     path = Path(args.scene)

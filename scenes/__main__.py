@@ -51,10 +51,9 @@ def _export(ap, args) -> int:
     from .export import write_json, write_mitsuba_xml
     if not args.json_out and not args.xml_out:
         ap.error("export: give --json OUT and/or --mitsuba-xml OUT")
-    for out in filter(None, (args.json_out, args.xml_out)):
-        if Path(out).exists() and not args.force:
-            print(f"{out}: exists; pass --force to overwrite it", file=sys.stderr)
-            return 2
+    if args.json_out and args.xml_out and Path(args.json_out).absolute() == Path(args.xml_out).absolute():
+        print(f"{args.json_out}: given to both --json and --mitsuba-xml; give two files", file=sys.stderr)
+        return 2
     try:
         scene = load(args.scene)
         if args.spp is not None:
@@ -62,6 +61,16 @@ def _export(ap, args) -> int:
     except SceneError as exc:
         print(exc, file=sys.stderr)
         return 2
+    from .export import mesh_files
+    outs = [Path(o) for o in filter(None, (args.json_out, args.xml_out))]
+    outs += mesh_files(scene, Path(args.xml_out)) if args.xml_out else []
+    for out in outs:
+        if out.is_dir():
+            print(f"{out}: is a folder; give a file name", file=sys.stderr)
+            return 2
+        if out.exists() and not args.force:
+            print(f"{out}: exists; pass --force to overwrite it", file=sys.stderr)
+            return 2
     target = args.json_out
     try:
         if args.json_out:
@@ -73,6 +82,9 @@ def _export(ap, args) -> int:
                 print(f"{p}: written")
     except OSError as exc:  # the user's path, not a temporary file's
         print(f"{target}: cannot write ({exc.strerror or exc})", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # a file name XML cannot carry
+        print(exc, file=sys.stderr)
         return 2
     return 0
 

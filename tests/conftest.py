@@ -38,8 +38,11 @@ def pytest_configure(config):
     config._whitted_tracer = None
     cmd = config.getoption("--tracer-cmd")
     if cmd:
-        from reference.external import Tracer, UsageError
+        from reference.external import LABEL, Tracer, UsageError
         o = config.getoption
+        if not LABEL.fullmatch(o("--tracer-label")):  # it names folders under out/gate: never a path
+            raise pytest.UsageError(f"--tracer-label: letters, digits, '-' and '_' only, at most 64 "
+                                    f"(got {o('--tracer-label')!r})")
         try:
             config._whitted_tracer = Tracer(cmd, pattern=o("--tracer-pattern"), label=o("--tracer-label"),
                                             spp=o("--tracer-spp"), timeout=o("--tracer-timeout"))

@@ -31,7 +31,7 @@ def report(tmp_path_factory):
     text = (ROOT / "scenes/canonical/mirror_sphere.toml").read_text()
     evil.write_text(text.replace('description = "A mirror sphere over a checkerboard: reflection only"',
                                  f"description = '{INJECTED}'"))
-    shutil.copytree(ROOT / "reference/images/canonical/mirror_sphere", images / "other/injected")
+    shutil.copytree(ROOT / "reference/images/canonical/mirror_sphere", images / store.scene_key(evil))
 
     def candidate(scene, mode):
         faults = tracer.FAULTS["no_shadows"] if scene.name == "hard_shadow" else 0
