@@ -310,7 +310,6 @@ def test_a_damaged_cache_entry_is_remade_and_never_fails_a_correct_tracer(tmp_pa
     import json
     import types
 
-
     import scenes
     from reference import store
     cache_dir = tmp_path / "cache"
