@@ -73,6 +73,7 @@ FAULTS = ("half_pixel", "fov_wide", "flip_y",  # camera and ray generation
           "refract_eta_squared", "fresnel_no_square", "depth_off_by_two", "jitter_x_only", "gamma_18",
           "ambient_times_two")
 FAULT = set()
+VARIANCE = []  # the last render's variance of each pixel's mean (jittered, spp > 1), or empty
 
 
 def normalize(v):
@@ -613,14 +614,21 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
         grey = lambda x: np.repeat((x @ np.array([0.2126, 0.7152, 0.0722]))[..., None], 3, -1)
         image, comps = grey(image), grey(comps)
     comps, image = comps.astype(np.float32), image.astype(np.float32)
+    # The variance of each pixel's mean (sample variance / spp): what the statistical gate's Welch test
+    # takes from the EXR's variance layer. Only random samples have one; the centres are not a sample.
+    per_sample = radiance.sum(0).reshape(H, W, spp, 3)
+    VARIANCE[:] = [per_sample.var(axis=2, ddof=1).astype(np.float32) / spp] if pattern == "jittered" and spp > 1 else []
     return image, dict(zip(("direct", "reflection", "refraction"), comps))
 
 
-def write_exr(path, image, components=None):
+def write_exr(path, image, components=None, variance=None):
     import OpenEXR
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     channels = {"RGB": np.ascontiguousarray(image, dtype=np.float32)}
-    for name, c in (components or {}).items():  # layers: direct.R, direct.G, direct.B, ...
+    layers = dict(components or {})
+    if variance is not None:
+        layers["variance"] = variance
+    for name, c in layers.items():  # layers: direct.R, direct.G, direct.B, ..., variance.R, ...
         for i, ch in enumerate("RGB"):
             channels[f"{name}.{ch}"] = np.ascontiguousarray(c[..., i], dtype=np.float32)
     with OpenEXR.File(header, channels) as f:
@@ -634,7 +642,9 @@ def main(argv=None) -> int:
     ap.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's)")
     ap.add_argument("--pattern", choices=("centers", "jittered"), default=None)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--no-components", action="store_true", help="write the RGB image only")
+    ap.add_argument("--no-components", action="store_true", help="write no component layers")
+    ap.add_argument("--no-variance", action="store_true",
+                    help="write no variance layer (jittered: the variance of each pixel's mean, for the Welch test)")
     g = ap.add_argument_group("choices a correct tracer may make either way (all pass the gate)")
     g.add_argument("--offset", type=float, default=Choices.offset, help="ray-start offset (default 1e-4)")
     g.add_argument("--offset-rule", choices=("relative", "fixed"), default="relative",
@@ -677,7 +687,8 @@ def main(argv=None) -> int:
             json.dump(rec.tree(rec.point), fh)
         return 0
     image, components = render(data, spp, pattern, args.seed)
-    write_exr(args.out, image, None if args.no_components else components)
+    write_exr(args.out, image, None if args.no_components else components,
+              None if args.no_variance or not VARIANCE else VARIANCE[0])
     return 0
 
 

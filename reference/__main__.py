@@ -1,4 +1,7 @@
-"""``python -m reference update [SCENES...] [--force]`` and ``python -m reference status [SCENES...]``.
+"""The stored Mitsuba 3 references: their status, their update, and a scene's Mitsuba 3 XML file.
+
+``python -m reference update [SCENES...] [--force]`` and ``python -m reference status [SCENES...]``; ``python
+-m reference xml SCENE OUT.xml`` writes the reference's Mitsuba 3 scene (meshes as PLY files beside it).
 
 With no scenes: every canonical scene (exact and converged references) and every stress scene (exact).
 ``update`` regenerates missing or stale references only; a fresh one is kept unless ``--force``.
@@ -22,17 +25,24 @@ def kinds_for(path: Path):
     return ("exact", "converged") if Path(path).resolve().parent == scenes.CANONICAL_DIR else ("exact",)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m reference", description=__doc__.splitlines()[0])
+def main(argv=None, prog: str = "python -m reference") -> int:
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     u = sub.add_parser("update", help="render missing or stale references")
     u.add_argument("scenes", nargs="*")
     u.add_argument("--force", action="store_true", help="also re-render fresh references")
     u.add_argument("--kind", choices=("exact", "converged"), action="append",
                    help="only this kind (repeatable; default: both for canonical scenes, exact for stress)")
-    s = sub.add_parser("status", help="list each reference as fresh, stale or missing")
+    s = sub.add_parser("status", help="list each reference as fresh, stale or missing (exit 1 if any is not fresh)")
     s.add_argument("scenes", nargs="*")
+    x = sub.add_parser("xml", help="write the reference's Mitsuba 3 XML scene (meshes as PLY beside it)")
+    x.add_argument("scene")
+    x.add_argument("out", help="the .xml file to write")
+    x.add_argument("--spp", type=int, help="the XML's sample count (default: the scene's)")
+    x.add_argument("--force", action="store_true", help="overwrite existing files (the XML and its PLY files)")
     args = ap.parse_args(argv)
+    if args.cmd == "xml":
+        return write_xml(args.scene, args.out, spp=args.spp, force=args.force)
 
     import scenes
     from tqdm import tqdm
@@ -78,6 +88,35 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted: references not yet rewritten keep their old files", file=sys.stderr)
         return 130
+    return 0
+
+
+def write_xml(scene_file: str, out: str, *, spp: int | None = None, force: bool = False) -> int:
+    """The XML and its PLY files, each refused in one line when it exists (unless ``force``) or is a folder."""
+    import scenes
+    from scenes.export import refuse_outputs
+
+    from .mitsuba_xml import mesh_files, write_mitsuba_xml
+    try:
+        scene = scenes.load(scene_file)
+        if spp is not None:
+            scene = scenes.with_overrides(scene, spp=spp)
+    except scenes.SceneError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    why = refuse_outputs([out, *mesh_files(scene, Path(out))], force)
+    if why:
+        print(why, file=sys.stderr)
+        return 2
+    try:
+        for p in write_mitsuba_xml(scene, Path(out)):
+            print(f"{p}: written")
+    except OSError as exc:
+        print(f"{out}: cannot write ({exc.strerror or exc})", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # a file name XML cannot carry
+        print(exc, file=sys.stderr)
+        return 2
     return 0
 
 

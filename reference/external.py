@@ -42,6 +42,25 @@ COMPONENTS = ("direct", "reflection", "refraction")  # the optional layers (refe
 LABEL = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
+def parse_seeds(text: str, flag: str = "--seeds") -> tuple[int, ...]:
+    """'0,1,2' or '0-7' (or a mix) as seeds; one line naming ``flag`` when it is not that."""
+    seeds: list[int] = []
+    try:
+        for part in (p.strip() for p in text.split(",")):
+            if "-" in part.lstrip("-"):
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo or hi - lo > 9999:
+                    raise ValueError
+                seeds += range(lo, hi + 1)
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise UsageError(f"{flag}: seeds as 0,1,2 or 0-7 (got {text!r})") from None
+    if not seeds or len(set(seeds)) != len(seeds) or not all(0 <= s < 2 ** 63 for s in seeds):
+        raise UsageError(f"{flag}: distinct seeds from 0 to 2^63 - 1 (got {text!r})")
+    return tuple(seeds)
+
+
 class TracerError(RuntimeError):
     """What went wrong with one run of an external tracer, in one line."""
 
@@ -58,8 +77,10 @@ class Tracer:
     spp: int | None = None  # None: the scene's own spp (centers) or gate.toml's (jittered)
     timeout: float = DEFAULT_TIMEOUT
     tree_command: str | None = None  # writes one sample's ray tree to {tree}: explain compares it node by node
+    seeds: tuple = (0,)  # {seed}: each is gated (jittered only); a scene passes when every seed does
 
     def __post_init__(self):
+        self.last_variance = None
         if not isinstance(self.label, str) or not LABEL.fullmatch(self.label):
             # the label names folders (out/gate/<scene>/<label>): never a path of its own
             raise UsageError(f"--label: letters, digits, '-' and '_' only, at most 64 (got {self.label!r})")
@@ -83,6 +104,12 @@ class Tracer:
             raise UsageError(f"--tracer-timeout: seconds, more than 0 and at most {MAX_TIMEOUT:g} (got {self.timeout:g})")
         if self.tree_command is not None:
             check_tree_command(self.tree_command)
+        self.seeds = tuple(self.seeds)
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or not all(
+                isinstance(s, int) and 0 <= s < 2 ** 63 for s in self.seeds):
+            raise UsageError(f"--seeds: distinct integers from 0 to 2^63 - 1 (got {self.seeds})")
+        if len(self.seeds) > 1 and self.mode != "statistical":
+            raise UsageError("--seeds: only a jittered tracer has seeds to vary (--pattern jittered)")
 
     @property
     def effective_pattern(self) -> str:
@@ -103,7 +130,7 @@ class Tracer:
             return self.spp
         if self.mode == "exact":
             return scene.render.spp
-        from .gate import thresholds
+        from .thresholds import thresholds
         return int(thresholds(scene.name, "statistical")["spp"])
 
     def render(self, scene, folder: Path, *, spp: int, seed: int = 0) -> tuple[np.ndarray, float]:
@@ -126,7 +153,9 @@ class Tracer:
                                   seed=seed, pattern=self.effective_pattern, width=scene.camera.width,
                                   height=scene.camera.height)
         seconds = self._call(cmd)
-        return read_image(out, scene), read_components(out, scene), seconds
+        img, components = read_image(out, scene), read_components(out, scene)
+        self.last_variance = read_variance(out, scene)  # the variance layer of this very run, or None
+        return img, components, seconds
 
     def _call(self, cmd: str) -> float:
         """Runs one command under the timeout (reference/supervise.py: judged when it exits, everything it
@@ -256,6 +285,39 @@ def check_header(path: Path, scene) -> None:
                           "float")
 
 
+VARIANCE_LAYER = "variance"  # variance.R, variance.G, variance.B: the variance of each pixel's mean
+
+
+def read_variance(path: Path, scene) -> np.ndarray | None:
+    """The optional ``variance`` layer: per pixel and channel, the variance of the pixel's mean estimate
+    (the sample variance over its spp samples, divided by spp). The statistical gate's Welch test uses it;
+    without it the test falls back to the reference's own per-sample variance (a z-test)."""
+    from scenes.images import ImageError, exr_channel_names, read_exr
+    if not path.is_file():
+        return None
+    try:
+        names = exr_channel_names(path)
+    except ImageError:
+        return None  # read_image names what is wrong with the file
+    have = [ch for ch in "RGB" if f"{VARIANCE_LAYER}.{ch}" in names]
+    if not have:
+        return None
+    if len(have) < 3:
+        raise TracerError(f"{path.name}: the variance layer has only {', '.join('variance.' + h for h in have)}; "
+                          "write R, G and B")
+    check_header(path, scene)
+    try:
+        v = read_exr(path, VARIANCE_LAYER)
+    except ImageError as exc:
+        raise TracerError(str(exc).replace(str(path), path.name)) from None
+    bad = int((~np.isfinite(v)).any(-1).sum())
+    if bad:
+        raise TracerError(f"{path.name}: the variance layer has {bad} NaN or infinite pixels")
+    if (v < 0).any():
+        raise TracerError(f"{path.name}: the variance layer has {int((v < 0).any(-1).sum())} negative pixels")
+    return v
+
+
 def read_components(path: Path, scene) -> dict | None:
     """The optional component layers of a tracer's EXR (already checked by read_image), each checked."""
     from scenes.images import ImageError, exr_channel_names, read_exr
@@ -279,7 +341,7 @@ def read_components(path: Path, scene) -> dict | None:
             raise TracerError(f"{path.name}: component {c!r} has {int((a < 0).any(-1).sum())} pixels of negative "
                               "radiance")
         out[c] = a
-    unknown = sorted({n.split(".")[0] for n in names if "." in n} - set(COMPONENTS))
+    unknown = sorted({n.split(".")[0] for n in names if "." in n} - set(COMPONENTS) - {VARIANCE_LAYER})
     if unknown and not out:
         return None  # other layers (a renderer's own AOVs) are not ours to judge
     return out or None

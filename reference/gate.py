@@ -16,9 +16,7 @@ light is wrong, where a region (glass pixels are both reflection and refraction)
 """
 from __future__ import annotations
 
-import functools
 import json
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -29,8 +27,10 @@ from . import metrics as M
 from . import regions as R
 from . import stats as S
 from .store import Reference
+from .thresholds import GATE_FILE, expected_difference, thresholds
 
-GATE_FILE = Path(__file__).resolve().parent / "gate.toml"
+__all__ = ["GATE_FILE", "expected_difference", "thresholds", "Candidate", "Verdict", "evaluate"]
+
 REPORTED = ("mae", "rmse", "relative_mse", "psnr", "ssim", "flip", "max_error", "p99_error", "fraction_over")
 DIFF_SCALE = 16  # difference maps show |test - reference| x 16, as Blender's render report does
 COMPONENTS = ("direct", "reflection", "refraction")  # tracer.COMPONENTS, reference.integrator.COMPONENTS
@@ -153,30 +153,6 @@ def jsonable(x):
     if isinstance(x, np.bool_):
         return bool(x)
     return x
-
-
-@functools.lru_cache(maxsize=8)
-def _gate_data(path: str, mtime_ns: int) -> dict:
-    return tomllib.loads(Path(path).read_text())
-
-
-def _gate(path: Path) -> dict:
-    """gate.toml, parsed once per version of the file."""
-    return _gate_data(str(path), Path(path).stat().st_mtime_ns)
-
-
-def thresholds(scene_name: str, mode: str, path: Path = GATE_FILE) -> dict:
-    """The scene's thresholds for a mode: the defaults with its overrides applied."""
-    data = _gate(path)
-    t = dict(data["default"][mode])
-    t.update(data.get("scene", {}).get(scene_name, {}).get(mode, {}))
-    return t
-
-
-def expected_difference(scene_name: str, path: Path = GATE_FILE) -> str | None:
-    """The documented reason a scene is expected to fail its gate (a known limit of one renderer), if any."""
-    data = _gate(path)
-    return data.get("scene", {}).get(scene_name, {}).get("expected_difference")
 
 
 def _metrics(ref, img, mask, flip_map, ssim_map) -> dict:

@@ -171,7 +171,6 @@ def load(scene: Scene, kinds=KINDS) -> Reference:
                                f"python -m reference update {scene.path}")
     meta = read_meta(scene)
     ref = Reference(key=st.key, meta=meta)
-    d = folder(scene)
     if "exact" in kinds:
         read_exact(ref, image_path(scene, meta, "exact"), image_path(scene, meta, "conditioning"))
     if "converged" in kinds:
@@ -262,7 +261,7 @@ def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CO
 def measure_conditioning(scene: Scene, exact: np.ndarray, spp: int, components: dict | None = None):
     """The conditioning mask of an exact image (and its components), at the exact gate's default
     tolerance, and its record."""
-    from .gate import thresholds
+    from .thresholds import thresholds
     t = thresholds(scene.name, "exact")
     cond = conditioning.measure(scene, exact, spp=spp, atol=t["atol"], rtol=t["rtol"], components=components)
     info = {"version": conditioning.VERSION, "spp": spp, "atol": t["atol"], "rtol": t["rtol"],

@@ -1,11 +1,9 @@
-"""``python -m reports``: the main job. Renders every canonical scene with the tracer, checks it against
-its stored reference (making missing ones), writes ``out/report/index.html`` with ``results.json`` beside
-it, prints a summary, and exits 1 when any scene fails.
+"""``python -m reports`` (``whitted gate``): gate a tracer over the canonical scenes and write the HTML report.
 
-``--tracer-cmd "prog {scene_json} {out} --spp {spp}" --pattern centers|jittered`` gates another program
-instead (see reference/external.py for the placeholders). ``python -m reports explain SCENE X Y`` prints
-one camera sample's ray tree in the tracer and in the reference (reports/explain.py). Exit codes: 0 every check passed, 1 a check
-failed (or the tracer failed on a scene), 2 a usage or set-up error."""
+With no --tracer-cmd, the built-in tracer is gated in both modes, and the report adds the path-traced
+comparison and the speed-accuracy sweeps. Renders every scene, checks it against its stored reference
+(making missing ones), writes ``out/report/index.html`` with ``results.json`` beside it, prints a
+summary, and exits 1 when any scene fails."""
 from __future__ import annotations
 
 import argparse
@@ -14,13 +12,31 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
+EPILOG = """\
+another tracer:
+  --tracer-cmd "prog {scene_json} {out} --spp {spp}" --pattern centers|jittered gates that program instead.
+  The command runs through /bin/sh with every placeholder already shell-quoted (do not quote them again):
+    {scene} the scene file (TOML)      {scene_json} its JSON export (scenes/export.schema.json)
+    {out}   the EXR to write           {spp} {seed} {pattern} {width} {height}
+  {{ and }} are literal braces. Its EXR: linear RGB, optionally the components as layers direct.R ...
+  refraction.B and, for jittered tracers, the variance of each pixel's mean as variance.R/G/B.
 
-def main(argv=None) -> int:
+one camera sample's ray tree:
+  {explain} SCENE X Y [--sample I] [--tree-cmd CMD]   ({explain} --help)
+
+exit codes: 0 every check passed, 1 a check failed (or the tracer failed on a scene), 2 a usage or set-up
+error, 130 interrupted (the earlier report is left as it was)."""
+
+
+def main(argv=None, prog: str = "python -m reports") -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["explain"]:  # python -m reports explain SCENE X Y (reports/explain.py)
         from . import explain
-        return explain.main(argv[1:])
-    ap = argparse.ArgumentParser(prog="python -m reports", description=__doc__.splitlines()[0])
+        return explain.main(argv[1:], prog=f"{prog} explain")
+    explain_prog = "whitted explain" if prog.startswith("whitted") else f"{prog} explain"
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0],
+                                 epilog=EPILOG.replace("{explain}", explain_prog),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scenes", nargs="*", help="scene files (default: every canonical scene)")
     ap.add_argument("--out", default=str(Path("out") / "report"),
                     help="report folder (default: out/report); the new report is built beside it and replaces it "
@@ -28,7 +44,9 @@ def main(argv=None) -> int:
     ap.add_argument("--force", action="store_true",
                     help="replace --out even when it holds something other than an earlier report")
     ap.add_argument("--update-references", action="store_true", help="re-render stale references first")
-    ap.add_argument("--path-spp", type=int, default=64, help="spp of the path-traced comparison (0: skip it)")
+    ap.add_argument("--path-spp", type=int, default=None,
+                    help="spp of the path-traced comparison, information only (default: 64 for the built-in tracer, "
+                         "0 (none) for --tracer-cmd)")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--no-sweeps", action="store_true",
                     help="skip the quick speed-accuracy sweep and the stability sweeps (the gate only)")
@@ -42,6 +60,9 @@ def main(argv=None) -> int:
     g.add_argument("--label", default="external", help="its name in the report (letters, digits, - and _)")
     g.add_argument("--spp", type=int, help="samples per pixel asked of it (default: the scene's own for "
                    "centers, gate.toml's for jittered)")
+    g.add_argument("--seeds", default=None, metavar="SEEDS",
+                   help="jittered only: gate each of these seeds ({seed}), as 0,1,2 or 0-7; a scene passes when "
+                        "every seed does (default: 0)")
     g.add_argument("--tracer-timeout", type=float, default=600.0,
                    help="seconds per scene before it and everything it started are killed (default 600)")
     g.add_argument("--tree-cmd", help='its ray tree of one camera sample, e.g. "prog {scene_json} --tree {tree} '
@@ -60,13 +81,18 @@ def main(argv=None) -> int:
     tracer = None
     if args.tracer_cmd is not None:
         try:
+            seeds = external.parse_seeds(args.seeds) if args.seeds is not None else (0,)
             tracer = external.Tracer(args.tracer_cmd, pattern=args.pattern, label=args.label, spp=args.spp,
-                                     timeout=args.tracer_timeout, tree_command=args.tree_cmd)
+                                     timeout=args.tracer_timeout, tree_command=args.tree_cmd, seeds=seeds)
         except external.UsageError as exc:
             print(exc, file=sys.stderr)
             return 2
-    elif args.pattern or args.spp or args.tree_cmd:
-        print("--pattern, --spp and --tree-cmd describe a tracer given with --tracer-cmd", file=sys.stderr)
+    elif args.pattern or args.spp or args.tree_cmd or args.seeds:
+        print("--pattern, --spp, --seeds and --tree-cmd describe a tracer given with --tracer-cmd", file=sys.stderr)
+        return 2
+    path_spp = args.path_spp if args.path_spp is not None else (64 if tracer is None else 0)
+    if not 0 <= path_spp <= 65536:
+        print(f"--path-spp: from 0 to 65536 (got {path_spp})", file=sys.stderr)
         return 2
 
     paths = [Path(p) for p in args.scenes] or scenes.canonical()
@@ -81,7 +107,7 @@ def main(argv=None) -> int:
     try:
         with build.staged(out, force=args.force) as stage:
             results = build.run(paths, build.Options(out=stage, update_references=args.update_references,
-                                                     path_spp=args.path_spp, threads=args.threads, tracer=tracer,
+                                                     path_spp=path_spp, threads=args.threads, tracer=tracer,
                                                      sweeps=not args.no_sweeps))
             html.write(results, stage)
     except build.ReportError as exc:

@@ -369,8 +369,9 @@ def build_embree_anchor() -> tuple[Path | None, str]:
 def primary_scene(n: int):
     """The bench's torus knot alone, 1024 x 768, no lights, depth 0, one centred sample: primary rays."""
     s = scaling_scene("triangles", n)
+    import scenes
     s = dataclasses.replace(s, lights=(), camera=dataclasses.replace(s.camera, width=1024, height=768))
-    return s.with_overrides(max_depth=0, spp=1, pattern="centers")
+    return scenes.with_overrides(s, max_depth=0, spp=1, pattern="centers")
 
 
 def part_embree(args) -> dict:
@@ -547,7 +548,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import scenes
-    from reports.build import machine, versions
+    from reports.runinfo import machine, versions
     paths = [Path(p) for p in args.scenes] or scenes.canonical()
     OUT.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -7,9 +7,7 @@ import datetime as _dt
 import glob
 import json
 import os
-import platform
 import shutil
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -21,6 +19,7 @@ import scenes
 from reference import diagnosis, external
 
 from . import quick
+from .runinfo import git_commit, machine, versions
 from .stability import run as stability_run
 from scenes.images import ImageError, srgb_encode, write_png
 
@@ -130,40 +129,6 @@ def staged(out: Path, force: bool = False):
     put_in_place(new, out)
 
 
-def git_commit() -> str | None:
-    try:
-        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        return (r.stdout.strip() + ("+dirty" if dirty else "")) if r.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-def machine() -> dict:
-    cpu = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "system": platform.platform(), "python": platform.python_version()}
-
-
-def versions() -> dict:
-    import drjit
-    import mitsuba
-
-    from reference import integrator, store
-    from reference.variant import choose
-    c = choose()
-    return {"mitsuba": mitsuba.__version__, "drjit": drjit.__version__, "variant": c.variant,
-            "variant_reason": c.reason, "integrator_version": integrator.VERSION,
-            "translator_version": store.TRANSLATOR_VERSION, "numpy": np.__version__}
-
-
 @dataclass
 class Options:
     out: Path
@@ -186,6 +151,7 @@ def tracer_info(opts: Options) -> dict:
                 "modes": ["exact", "statistical"], "note": None, "external": False}
     return {"label": t.label, "command": t.command, "pattern": t.effective_pattern, "declared_pattern": t.pattern,
             "modes": [t.mode], "note": t.note(), "external": True, "spp": t.spp, "timeout": t.timeout,
+            "seeds": list(t.seeds),
             "tree_command": t.tree_command}
 
 
@@ -291,7 +257,9 @@ def run_scene(path: Path, opts: Options, bar=None, page: str | None = None) -> d
     for mode in modes:
         ref_m, note = ref, None
         try:
-            if opts.tracer is not None:
+            if opts.tracer is not None and len(opts.tracer.seeds) > 1:
+                cand, stats, ref_m, entry["seeds"] = _several_seeds(opts.tracer, scene, mode, folder / "tracer" / mode)
+            elif opts.tracer is not None:
                 cand, stats, ref_m = external_candidate(opts.tracer, scene, mode, folder / "tracer" / mode)
             elif opts.candidate_fn is not None:
                 cand, stats = opts.candidate_fn(scene, mode), {}
@@ -341,17 +309,41 @@ def run_scene(path: Path, opts: Options, bar=None, page: str | None = None) -> d
     errs = [entry["verdicts"][m]["error"] for m in modes if entry["verdicts"][m].get("error")]
     entry["headline"] = (notes[0]["headline"] if notes else f"the tracer failed: {errs[0]}" if errs
                          else "passes" if passed else "fails")
+    if entry.get("seeds") and not errs:
+        entry["headline"] += f" ({entry['seeds']['verdict']})"
     return entry
 
 
-def external_candidate(t, scene, mode: str, folder: Path):
+def _several_seeds(t, scene, mode: str, folder: Path):
+    """Each of the tracer's seeds gated; the candidate the report shows is the first that fails (or the
+    first seed's when all pass), and the record lists every seed's verdict."""
+    from reference import gate
+    shown, record = None, []
+    for seed in t.seeds:
+        cand, stats, ref = external_candidate(t, scene, mode, folder / f"seed{seed}", seed=seed)
+        v = gate.evaluate(scene, cand, ref, mode=mode)
+        record.append({"seed": seed, "passed": v.passed, "worst": v.to_dict()["worst"] if not v.passed else None,
+                       "seconds": stats["seconds"]})
+        if shown is None or (not v.passed and shown[3]):
+            shown = (cand, {**stats, "seed": seed}, ref, v.passed)
+    failing = [r["seed"] for r in record if not r["passed"]]
+    summary = {"seeds": list(t.seeds), "failing": failing, "per_seed": record,
+               "verdict": (f"all {len(record)} seeds pass" if not failing else
+                           f"{len(failing)} of {len(record)} seeds fail ({', '.join(map(str, failing[:8]))}"
+                           f"{', ...' if len(failing) > 8 else ''}); the report shows seed {shown[1]['seed']}")}
+    return shown[0], shown[1], shown[2], summary
+
+
+def external_candidate(t, scene, mode: str, folder: Path, seed: int = 0):
     """Runs an external tracer for one mode: its Candidate, its stats, and the reference to compare with
     (exact: the reference at the tracer's own k x k centres, made on demand)."""
     from reference import cache, gate
     spp = t.spp_for(scene)
     ref = cache.exact_reference(scene, spp) if mode == "exact" else None
-    img, components, seconds = t.run(scene, folder, spp=spp, seed=0)
-    cand = gate.Candidate(img, spp, t.effective_pattern, None, label=t.label, seconds=seconds, components=components)
+    img, components, seconds = t.run(scene, folder, spp=spp, seed=seed)
+    variance = t.last_variance if mode == "statistical" else None  # the variance layer (external.read_variance)
+    cand = gate.Candidate(img, spp, t.effective_pattern, variance, label=t.label, seconds=seconds,
+                          components=components)
     if ref is None:
         from reference import store
         ref = store.load(scene)

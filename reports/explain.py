@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+import scenes
 from reference.gate import jsonable
 
 # What "differs" means, per quantity, for a node at depth d. Mitsuba computes in float32 and starts every
@@ -283,9 +284,9 @@ def explain_many(scene, pixels, *, sample: int | None = 0, spp: int | None = Non
     from reference.raytree import ray_trees
 
     if spp is not None or pattern is not None:
-        scene = scene.with_overrides(spp=spp, pattern=pattern)
+        scene = scenes.with_overrides(scene, spp=spp, pattern=pattern)
         if tracer_scene is not None:
-            tracer_scene = tracer_scene.with_overrides(spp=spp, pattern=pattern)
+            tracer_scene = scenes.with_overrides(tracer_scene, spp=spp, pattern=pattern)
     spp, pattern = scene.render.spp, scene.render.pattern
     w, h = scene.camera.width, scene.camera.height
     for x, y in pixels:
@@ -464,8 +465,8 @@ def format_text(res: dict) -> str:
 
 # ---- command line ---------------------------------------------------------------------------------------
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m reports explain",
+def main(argv=None, prog: str = "python -m reports explain") -> int:
+    ap = argparse.ArgumentParser(prog=prog,
                                  description="One camera sample's ray tree in the tracer and in the reference, "
                                              "aligned, with the first node where they part.")
     ap.add_argument("scene", help="a scene file")
@@ -513,7 +514,7 @@ def main(argv=None) -> int:
         return 2
     try:
         if args.spp is not None or args.pattern is not None:
-            scene = scene.with_overrides(spp=args.spp, pattern=args.pattern)
+            scene = scenes.with_overrides(scene, spp=args.spp, pattern=args.pattern)
         if args.tree_cmd:
             t = external.Tracer("prog {scene} {out}", pattern=scene.render.pattern, label="yours",
                                 tree_command=args.tree_cmd)

@@ -83,11 +83,11 @@ def sweep_depth() -> dict:
     import tracer
     from reference.render import render_whitted
     s = scenes.load(ROOT / "scenes/canonical/facing_mirrors.toml")
-    deep_t = tracer.render(s.with_overrides(max_depth=20)).image
-    deep_m = render_whitted(s.with_overrides(max_depth=20)).image
+    deep_t = tracer.render(scenes.with_overrides(s, max_depth=20)).image
+    deep_m = render_whitted(scenes.with_overrides(s, max_depth=20)).image
     series = {"tracer": [], "Mitsuba": [], "tracer vs Mitsuba": []}
     for d in range(0, 11):
-        sd = s.with_overrides(max_depth=d)
+        sd = scenes.with_overrides(s, max_depth=d)
         t, m = tracer.render(sd).image, render_whitted(sd).image
         series["tracer"].append({"x": d, "error": _rel(t, deep_t)})
         series["Mitsuba"].append({"x": d, "error": _rel(m, deep_m)})
@@ -157,7 +157,7 @@ def stress_table() -> list[dict]:
 def run() -> dict:
     """Every sweep and the stress table (the main job calls this too)."""
     t0 = time.perf_counter()
-    from reports.build import machine, versions
+    from reports.runinfo import machine, versions
     sweeps = {"scale": sweep_geometry("scale"), "distance": sweep_geometry("distance"), "depth": sweep_depth(),
               "spp": sweep_spp(), "ior": sweep_ior()}
     return {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "machine": machine(),

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from .errors import Problem, SceneError
 from .fields import FORMAT_VERSION
-from .loader import check, load, loads
+from .loader import check, load, loads, with_overrides
 from .model import (Camera, Checker, Diffuse, DirectionalLight, Glass, Mesh, Mirror, PointLight,
                     Rectangle, RenderSettings, Scene, Sphere)
 
@@ -25,6 +25,6 @@ def stress() -> list[Path]:
     return sorted(STRESS_DIR.glob("*.toml"))
 
 
-__all__ = ["load", "loads", "check", "canonical", "stress", "Scene", "SceneError", "Problem",
+__all__ = ["load", "loads", "check", "with_overrides", "canonical", "stress", "Scene", "SceneError", "Problem",
            "FORMAT_VERSION", "Camera", "RenderSettings", "PointLight", "DirectionalLight", "Diffuse",
            "Checker", "Mirror", "Glass", "Sphere", "Rectangle", "Mesh"]

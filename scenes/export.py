@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .meshio import write_ply
 from .model import Scene
 
 EXPORT_FORMAT = "whitted-scene-export"
@@ -93,10 +92,10 @@ def to_dict(scene: Scene) -> dict:
 
 def write_json(scene: Scene, path: Path) -> None:
     """Writes the export atomically (a reader never sees half a file)."""
-    _atomic_write(Path(path), json.dumps(to_dict(scene), separators=(",", ":"), allow_nan=False) + "\n")
+    atomic_write(Path(path), json.dumps(to_dict(scene), separators=(",", ":"), allow_nan=False) + "\n")
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def atomic_write(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
     try:
@@ -183,132 +182,17 @@ def export_schema() -> dict:
     }
 
 
-# ---- Mitsuba's XML --------------------------------------------------------------------------------------
-
-def mesh_files(scene: Scene, path: Path) -> list[Path]:
-    """The PLY files that ``write_mitsuba_xml(scene, path)`` writes beside the XML, one per mesh."""
-    path = Path(path)
-    return [path.with_name(f"{path.stem}_mesh_shape_{i:05d}.ply") for i, s in enumerate(scene.shapes)
-            if s.kind == "mesh"]
-
-
-def _xml_safe(text: str) -> str:
-    """Text for an XML comment: characters XML 1.0 cannot hold dropped, and no '--' to close it early."""
-    text = "".join(c for c in text if c in "\t\n" or (ord(c) >= 0x20 and not 0xD800 <= ord(c) <= 0xDFFF
-                                                       and c not in "\ufffe\uffff"))
-    while "--" in text:
-        text = text.replace("--", "-")
-    return text.rstrip("-")
-
-
-def write_mitsuba_xml(scene: Scene, path: Path, *, pattern: str | None = None, spp: int | None = None) -> list[Path]:
-    """The reference's own translation (``reference.translate``) as a Mitsuba 3 XML scene, meshes as
-    binary PLY files beside it (``<stem>_mesh_shape_<i>.ply``). Returns every file written. The XML is
-    built with ElementTree, which escapes every attribute: a name with quotes, '&' or '<' stays a name."""
-    import xml.etree.ElementTree as ET
-
-    from reference import translate
-
-    path = Path(path)
-    if _xml_safe(path.stem) != path.stem:
-        raise ValueError(f"{path}: the file name holds characters an XML attribute cannot carry")
-    d = translate.scene_dict(scene, pattern=pattern or scene.render.pattern, spp=spp or scene.render.spp)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    root = ET.Element("scene", version="3.0.0")
-    root.append(ET.Comment(_xml_safe(
-        f" {scene.name}: made by python -m scenes export from {Path(scene.path).name}; render it with this "
-        "project's Whitted-like integrator (reference/integrator.py) to get the reference, or with any "
-        "Mitsuba integrator ")))
-    for key, value in d.items():
-        if key == "type":
-            continue
-        if not isinstance(value, dict):  # a mitsuba.Mesh object
-            ply = path.with_name(f"{path.stem}_mesh_{key}.ply")
-            shape = scene.shapes[int(key.split("_")[-1])]
-            _atomic_bytes(ply, lambda f, s=shape: write_ply(f, s.vertices, s.faces))
-            written.append(ply)
-            el = ET.SubElement(root, "shape", type="ply", id=key)
-            ET.SubElement(el, "string", name="filename", value=ply.name)
-            ET.SubElement(el, "boolean", name="face_normals", value="true")
-            _xml_object(el, "bsdf", translate.bsdf_dict(scene, shape))
-            continue
-        _xml_object(root, _tag(value["type"], key), value, key)
-    ET.indent(root, "  ")
-    text = ET.tostring(root, encoding="unicode", xml_declaration=False)
-    _atomic_write(path, '<?xml version="1.0" encoding="utf-8"?>\n' + text + "\n")
-    written.insert(0, path)
-    return written
-
-
-def _atomic_bytes(path: Path, write) -> None:
-    """Calls ``write(tmp)`` and renames the file into place: a reader never sees half a PLY."""
-    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-_SHAPES = {"sphere", "rectangle", "ply"}
-_EMITTERS = {"point", "directional", "area", "constant"}
-
-
-def _tag(kind: str, key: str) -> str:
-    if key == "sensor":
-        return "sensor"
-    if kind in _SHAPES:
-        return "shape"
-    if kind in _EMITTERS:
-        return "emitter"
-    return "shape"
-
-
-def _xml_object(parent, tag: str, d: dict, oid: str | None = None):
-    import xml.etree.ElementTree as ET
-    el = ET.SubElement(parent, tag, type=str(d["type"]))
-    if oid:
-        el.set("id", oid)
-    for name, v in d.items():
-        if name != "type":
-            _xml_value(el, name, v)
-    return el
-
-
-_CHILD_TAGS = {"film": "film", "sampler": "sampler", "rfilter": "rfilter", "bsdf": "bsdf", "emitter": "emitter"}
-
-
-def _xml_value(parent, name: str, v) -> None:
-    import xml.etree.ElementTree as ET
-
-    def leaf(tag, value):
-        ET.SubElement(parent, tag, name=name, value=value)
-
-    if isinstance(v, dict) and v.get("type") == "rgb":
-        return leaf("rgb", ", ".join(repr(float(c)) for c in v["value"]))
-    if isinstance(v, dict):
-        if name in _CHILD_TAGS:
-            _xml_object(parent, _CHILD_TAGS[name], v)
-            return
-        tex = ET.SubElement(parent, "texture", name=name, type=str(v["type"]))
-        for k, x in v.items():
-            if k != "type":
-                _xml_value(tex, k, x)
-        return
-    if isinstance(v, bool):
-        return leaf("boolean", str(v).lower())
-    if isinstance(v, int):
-        return leaf("integer", str(v))
-    if isinstance(v, float):
-        return leaf("float", repr(v))
-    if isinstance(v, str):
-        return leaf("string", v)
-    if isinstance(v, (list, tuple)):
-        return leaf("point", ", ".join(repr(float(c)) for c in v))
-    m = np.array(v.matrix, dtype=np.float64)  # a ScalarTransform4f
-    t = ET.SubElement(parent, "transform", name=name)
-    ET.SubElement(t, "matrix", value=" ".join(repr(float(x)) for x in m.ravel()))
+def refuse_outputs(paths, force: bool) -> str | None:
+    """The one line that refuses an export's outputs (a folder, an existing file without ``force``, one path
+    given twice), or None when they can all be written."""
+    seen = set()
+    for out in map(Path, paths):
+        key = out.absolute()
+        if key in seen:
+            return f"{out}: given twice; give each output its own file"
+        seen.add(key)
+        if out.is_dir():
+            return f"{out}: is a folder; give a file name"
+        if out.exists() and not force:
+            return f"{out}: exists; pass --force to overwrite it"
+    return None

@@ -553,6 +553,12 @@ def loads(text: str, name: str = "<string>") -> Scene:
     return scene
 
 
+def with_overrides(scene: Scene, **render_overrides) -> Scene:
+    """A copy of ``scene`` with some render settings replaced (spp, pattern, max_depth, ...), validated as
+    the file's own are."""
+    return override_render(scene, render_overrides)
+
+
 def override_render(scene: Scene, overrides: dict) -> Scene:
     ctx = _Ctx(str(scene.path), "")
     t = dataclasses.asdict(scene.render)

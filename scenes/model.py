@@ -142,7 +142,3 @@ class Scene:
         return {"shape_name": f"{s.kind} {i} ({s.material})", "material": list(self.materials).index(s.material),
                 "material_name": s.material, "material_kind": self.materials[s.material].kind}
 
-    def with_overrides(self, **render_overrides) -> "Scene":
-        """A copy with some render settings replaced (used by sweeps and tests, validated the same way)."""
-        from .loader import override_render
-        return override_render(self, render_overrides)

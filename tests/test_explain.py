@@ -100,7 +100,7 @@ FAULTS = [
     ("ior_1.33", "glass_sphere", dict(edit=lambda s: with_ior(s, 1.33)), {"reflection", "refraction"}, "refraction",
      ("camera", 0)),
     ("max_depth_one_too_small", "facing_mirrors",
-     dict(edit=lambda s: s.with_overrides(max_depth=s.render.max_depth - 1)), {"reflection"}, "reflection", None),
+     dict(edit=lambda s: scenes.with_overrides(s, max_depth=s.render.max_depth - 1)), {"reflection"}, "reflection", None),
 ]
 IDS = [f[0] for f in FAULTS]
 

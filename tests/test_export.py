@@ -80,7 +80,7 @@ def test_mitsuba_xml_renders_what_the_reference_renders(name, tmp_path):
     from reference import integrator
     from reference.render import render_whitted
     from reference.variant import mitsuba
-    from scenes.export import write_mitsuba_xml
+    from reference.mitsuba_xml import write_mitsuba_xml
     mi = mitsuba()
     scene = scenes.load(ROOT / f"scenes/canonical/{name}.toml")
     files = write_mitsuba_xml(scene, tmp_path / f"{name}.xml")

@@ -1,5 +1,5 @@
 """Any tracer through the external route, tested as a user would: a separate program, the documented
-commands (``python -m reports --tracer-cmd``, ``pytest --tracer-cmd``), and every way its output can be bad.
+commands (``python -m reports --tracer-cmd``, ``pytest --whitted-tracer-cmd``), and every way its output can be bad.
 
 Three renderers must agree: the built-in tracer, the NumPy example (examples/numpy_whitted.py, written from
 SPEC.md alone) and Mitsuba.
@@ -142,29 +142,34 @@ def test_the_builtin_tracer_gets_the_same_verdicts_through_the_external_route(tm
 
 
 @pytest.mark.slow
-def test_pytest_tracer_cmd_gates_a_program_in_both_modes_and_fails_a_wrong_one():
+def test_the_pytest_plugin_gates_a_program_in_its_mode_and_fails_a_wrong_one():
+    """pytest --whitted-tracer-cmd: one test per scene in the declared mode, none of this repository's own."""
     def run(*args):
-        return subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_gate.py::test_gate",
-                               *args], cwd=ROOT, capture_output=True, text=True, timeout=1200)
-    r = run("-k", "glass_prism or hard_shadow", "--tracer-cmd", BUILTIN, "--tracer-pattern", "centers")
-    assert r.returncode == 0 and "2 passed, 2 skipped" in r.stdout, r.stdout[-3000:]
-    r = run("-k", "glass_prism", "--tracer-cmd", BUILTIN, "--tracer-pattern", "jittered", "--tracer-spp", "16")
-    assert r.returncode == 0 and "1 passed, 1 skipped" in r.stdout, r.stdout[-3000:]
+        return subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *args], cwd=ROOT,
+                              capture_output=True, text=True, timeout=1200)
+    r = run("-k", "glass_prism or hard_shadow", "--whitted-tracer-cmd", BUILTIN, "--whitted-pattern", "centers")
+    assert r.returncode == 0 and "2 passed" in r.stdout and "skipped" not in r.stdout, r.stdout[-3000:]
+    r = run("-k", "glass_prism", "--whitted-tracer-cmd", BUILTIN, "--whitted-pattern", "jittered", "--whitted-spp", "16")
+    assert r.returncode == 0 and "1 passed" in r.stdout, r.stdout[-3000:]
     wrong = BUILTIN.replace(f"{PY} -m tracer", f"{PY} {ROOT}/tests/tracers/scaled.py 1.05")
-    r = run("-k", "glass_prism", "--tracer-cmd", wrong, "--tracer-pattern", "jittered")
+    r = run("-k", "glass_prism", "--whitted-tracer-cmd", wrong, "--whitted-pattern", "jittered")
     assert r.returncode == 1 and "glass_prism (statistical): FAILED" in r.stdout, r.stdout[-3000:]
-    r = run("-k", "glass_prism", "--tracer-cmd", wrong, "--tracer-pattern", "centers")
+    r = run("-k", "glass_prism", "--whitted-tracer-cmd", wrong, "--whitted-pattern", "centers")
     assert r.returncode == 1 and "glass_prism (exact): FAILED" in r.stdout, r.stdout[-3000:]
+    # every canonical scene and nothing else: the suite's own tests stay out of a user's run
+    r = run("--collect-only", "-q", "--whitted-tracer-cmd", BUILTIN, "--whitted-pattern", "centers")
+    ids = [l for l in r.stdout.splitlines() if "::" in l]
+    assert len(ids) == len(scenes.canonical()) and all(i.startswith("whitted-gate::") for i in ids), r.stdout[-2000:]
 
 
 @pytest.mark.slow
 def test_the_gate_runs_under_xdist_without_races(tmp_path):
     """Many workers, one reference cache and one out/: entries are renamed into place whole."""
     env = {**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")}
-    r = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "2", "tests/test_gate.py::test_gate",
-                        "--tracer-cmd", NUMPY, "--tracer-pattern", "centers", "--tracer-spp", "16"],
+    r = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "2",
+                        "--whitted-tracer-cmd", NUMPY, "--whitted-pattern", "centers", "--whitted-spp", "16"],
                        cwd=ROOT, capture_output=True, text=True, timeout=1800, env=env)
-    assert r.returncode == 0 and "10 passed, 10 skipped" in r.stdout, r.stdout[-3000:]
+    assert r.returncode == 0 and "10 passed" in r.stdout, r.stdout[-3000:]
     entries = list((tmp_path / "cache").glob("canonical/*/*"))
     assert len(entries) == 10 and not list((tmp_path / "cache").glob("canonical/*/.tmp-*"))
 

@@ -1,6 +1,7 @@
 """The gate over every canonical scene, and the proof that it fails on wrong images.
 
-The tracer under test is the built-in one, or any program given with --tracer-cmd (see conftest.py).
+The tracer under test is the built-in one; another program is gated by the package's plugin
+(``pytest --whitted-tracer-cmd``, reports/plugin.py).
 On failure the message names the scene, region, metric, value and threshold, and the artifacts
 (candidate, reference, difference and failing-pixel maps, EXR and PNG) are in out/gate/<scene>/<mode>/.
 """
@@ -58,32 +59,11 @@ def check(scene, candidate, mode, artifacts=True):
     return v
 
 
-def gate_external(t, scene, mode, out=OUT):
-    """Gates an external tracer (reference.external.Tracer) on one scene: the same route as the main job."""
-    from reports.build import external_candidate
-    from reference.external import TracerError
-    try:
-        cand, _, ref = external_candidate(t, scene, mode, out / scene.name / t.label / mode)
-    except TracerError as exc:
-        pytest.fail(f"{scene.name} ({mode}): {t.label}: {exc}", pytrace=False)
-    v = gate.evaluate(scene, cand, ref, mode=mode)
-    if not v.passed:  # the message's first line is the diagnosis (an sRGB-encoded image among them)
-        v = gate.evaluate(scene, cand, ref, mode=mode, artifacts_dir=out / scene.name / t.label / mode)
-    return v
-
-
 @pytest.mark.parametrize("mode", ["exact", "statistical"])
 @pytest.mark.parametrize("path", CANONICAL, ids=lambda p: p.stem)
-def test_gate(path, mode, external_tracer):
+def test_gate(path, mode):
     scene = scenes.load(path)
-    if external_tracer is not None:
-        if mode != external_tracer.mode:
-            pytest.skip(f"the tracer declares the {external_tracer.effective_pattern} pattern: gated in "
-                        f"{external_tracer.mode} mode only (a deterministic pattern is no unbiased estimator, "
-                        "and random samples are not the reference's points)")
-        v = gate_external(external_tracer, scene, mode)
-    else:
-        v = check(scene, builtin_candidate(scene, mode), mode)
+    v = check(scene, builtin_candidate(scene, mode), mode)
     assert v.passed, v.message()
 
 
@@ -127,7 +107,7 @@ FAULTS = [
     ("srgb_applied_twice", "directional_sun", lambda s, m, ref: _srgb_twice(builtin_candidate(s, m), ref), "lit_diffuse"),
     # A camera shift moves everything: it must fail in several regions, whichever they are.
     ("half_pixel_camera_shift", "whitted_1980", lambda s, m, ref: builtin_candidate(_half_pixel_shift(s), m), None),
-    ("max_depth_one_too_small", "facing_mirrors", lambda s, m, ref: builtin_candidate(s.with_overrides(max_depth=s.render.max_depth - 1), m), "reflection"),
+    ("max_depth_one_too_small", "facing_mirrors", lambda s, m, ref: builtin_candidate(scenes.with_overrides(s, max_depth=s.render.max_depth - 1), m), "reflection"),
 ]
 
 

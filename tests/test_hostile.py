@@ -293,12 +293,12 @@ def test_explain_refuses_a_seed_out_of_range_in_one_line(seed):
 
 
 @pytest.mark.parametrize("label", ["../../victim", "a/b", "", "x" * 65, "é"])
-def test_pytest_refuses_a_tracer_label_that_is_a_path(label, tmp_path):
+def test_the_plugin_refuses_a_tracer_label_that_is_a_path(label, tmp_path):
     victim = tmp_path / "victim.exr"
     victim.write_bytes(b"keep")
-    r = subprocess.run([PY, "-m", "pytest", "tests/test_gate.py", "-q", "-p", "no:cacheprovider", "--tracer-cmd",
-                        BUILTIN, "--tracer-label", label], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 4 and "--tracer-label" in r.stdout + r.stderr, (r.stdout[-1500:], r.stderr[-1500:])
+    r = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--whitted-tracer-cmd", BUILTIN,
+                        "--whitted-label", label], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 4 and "--whitted-label" in r.stdout + r.stderr, (r.stdout[-1500:], r.stderr[-1500:])
     assert "Traceback" not in r.stdout + r.stderr
     assert victim.read_bytes() == b"keep"
 
@@ -370,8 +370,11 @@ def test_a_damaged_cache_entry_is_remade_and_never_fails_a_correct_tracer(tmp_pa
     assert scene.digest  # the scene itself untouched
 
 
+WHITTED = str(Path(PY).parent / "whitted")  # the installed command
+
+
 def export(tmp_path, *args):
-    return subprocess.run([PY, "-m", "scenes", "export", *map(str, args)], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([WHITTED, "export", *map(str, args)], cwd=ROOT, capture_output=True, text=True,
                           timeout=300)
 
 

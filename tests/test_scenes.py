@@ -253,10 +253,10 @@ def test_schema_accepts_every_shipped_scene_and_rejects_bad_ones():
 
 def test_render_overrides_are_validated():
     s = scenes.loads(BASE)
-    assert s.with_overrides(spp=9).render.spp == 9
+    assert scenes.with_overrides(s, spp=9).render.spp == 9
     with pytest.raises(scenes.SceneError, match="perfect square"):
-        s.with_overrides(spp=8)
-    assert s.with_overrides(spp=8, pattern="jittered").render.spp == 8
+        scenes.with_overrides(s, spp=8)
+    assert scenes.with_overrides(s, spp=8, pattern="jittered").render.spp == 8
 
 
 toml_values = st.recursive(

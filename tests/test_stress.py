@@ -47,7 +47,7 @@ def test_mirror_corridor_reaches_the_depth_limit_without_drift():
     s = scenes.load(ROOT / "scenes/stress/mirror_corridor.toml")
     r = tracer.render(s)
     assert r.stats["reflection_rays"] > 10 * s.camera.width * s.camera.height
-    shallower = tracer.render(s.with_overrides(max_depth=40)).image
+    shallower = tracer.render(scenes.with_overrides(s, max_depth=40)).image
     assert not np.array_equal(shallower, r.image)  # rays really went 50 deep
 
 

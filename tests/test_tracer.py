@@ -227,7 +227,7 @@ def test_packet_layouts_agree_sample_for_sample(spp):
     variance of the mean too."""
     k = int(math.isqrt(spp))
     s = scenes.load(ROOT / "scenes/canonical/whitted_1980.toml")
-    s = s.with_overrides(spp=spp, pattern="centers")
+    s = scenes.with_overrides(s, spp=spp, pattern="centers")
     small = dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=64, height=48))
     big = dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=64 * k, height=48 * k))
     a = tracer.render(small, spp=spp)
@@ -303,7 +303,7 @@ def test_seeds_change_jittered_images_only():
 def test_depth_limit_returns_black_and_aovs_and_stats():
     s = scenes.load(ROOT / "scenes/canonical/facing_mirrors.toml")
     deep = tracer.render(s)
-    shallow = tracer.render(s.with_overrides(max_depth=0))
+    shallow = tracer.render(scenes.with_overrides(s, max_depth=0))
     mirror = deep.aovs["material"] == 2
     inner = mirror.copy()  # pixels whose neighbours are mirror too: all their samples hit the mirror
     inner[1:-1, 1:-1] &= mirror[:-2, 1:-1] & mirror[2:, 1:-1] & mirror[1:-1, :-2] & mirror[1:-1, 2:]

@@ -32,17 +32,50 @@ def test_a_wheel_in_a_fresh_venv_gates_a_tracer_from_an_empty_folder(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     py = venv / "bin" / "python"
-    r = subprocess.run([str(py), "-m", "pip", "install", "-q", f"{wheel}[reference,report]"], capture_output=True,
-                       text=True, timeout=1800)
+    r = subprocess.run([str(py), "-m", "pip", "install", "-q", f"{wheel}[reference,report]", "pytest"],
+                       capture_output=True, text=True, timeout=1800)
     assert r.returncode == 0, r.stderr[-3000:]
     work = tmp_path / "elsewhere"
     work.mkdir()
     (work / "numpy_whitted.py").write_text((ROOT / "examples" / "numpy_whitted.py").read_text())
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "WHITTED_CACHE")}
-    r = subprocess.run([str(py), "-m", "reports", "--path-spp", "0", "--label", "numpy", "--pattern", "centers",
+    whitted = str(venv / "bin" / "whitted")  # the command, as a user calls it
+    r = subprocess.run([whitted, "gate", "--label", "numpy", "--pattern", "centers",
                         "--tracer-cmd", f"{py} numpy_whitted.py {{scene_json}} {{out}} --spp {{spp}}",
                         "--junit-xml", "junit.xml"], cwd=work, capture_output=True, text=True, timeout=1800, env=env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     results = json.loads((work / "out" / "report" / "results.json").read_text())
     assert results["summary"]["passed"] == 10 and (work / "junit.xml").exists()
     assert not (ROOT / "out" / "report" / "numpy_whitted.py").exists()
+
+    # The pytest plugin, from the same empty folder: the gate's tests for a program ...
+    pytest_ = [str(py), "-m", "pytest", "-p", "no:cacheprovider", "-q"]
+    r = subprocess.run([*pytest_, "-k", "hard_shadow or mirror_sphere", "--whitted-pattern", "centers",
+                        "--whitted-tracer-cmd", f"{py} numpy_whitted.py {{scene_json}} {{out}} --spp {{spp}}"],
+                       cwd=work, capture_output=True, text=True, timeout=1800, env=env)
+    assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    r = subprocess.run([*pytest_, "-k", "hard_shadow", "--whitted-pattern", "centers", "--whitted-tracer-cmd",
+                        f"{py} numpy_whitted.py {{scene_json}} {{out}} --spp {{spp}} --fault no_shadows"],
+                       cwd=work, capture_output=True, text=True, timeout=1800, env=env)
+    assert r.returncode == 1 and "hard_shadow (exact): FAILED: most likely wrong: shadow rays" in r.stdout, r.stdout[-3000:]
+    # ... and the fixture, in a user's own ten-line test of a Python renderer
+    (work / "test_mine.py").write_text(USER_TEST)
+    r = subprocess.run([*pytest_, "test_mine.py"], cwd=work, capture_output=True, text=True, timeout=1800, env=env)
+    assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    r = subprocess.run([*pytest_, "test_mine.py"], cwd=work, capture_output=True, text=True, timeout=1800,
+                       env={**env, "PLANT": "no_shadows"})
+    # the message's first line names the step of the lecture
+    assert r.returncode == 1 and "hard_shadow (exact): FAILED: most likely wrong: shadow rays" in r.stdout, r.stdout[-3000:]
+
+
+USER_TEST = """\
+import os, pytest
+import numpy_whitted as mine
+
+@pytest.mark.parametrize("name", ["hard_shadow", "mirror_sphere"])
+def test_my_renderer(whitted, name):
+    mine.FAULT.update(filter(None, os.environ.get("PLANT", "").split(",")))
+    scene = whitted.scene(name)
+    image, components = mine.render(scene.data, scene.spp, "centers", 0)
+    whitted.check(scene, image, components=components)
+"""

@@ -6,16 +6,16 @@ import sys
 from pathlib import Path
 
 
-def main(argv=None) -> int:
+def main(argv=None, prog: str = "python -m tracer") -> int:
     try:
-        return _main(argv)
+        return _main(argv, prog)
     except KeyboardInterrupt:  # Ctrl-C before or after the render itself: nothing was written
         print("interrupted: nothing written", file=sys.stderr)
         return 130
 
 
-def _main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tracer", description="The Whitted tracer's command line.")
+def _main(argv=None, prog: str = "python -m tracer") -> int:
+    ap = argparse.ArgumentParser(prog=prog, description="The Whitted tracer's command line.")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("render", help="render a scene to a linear EXR")
     r.add_argument("scene")
@@ -40,7 +40,7 @@ def _main(argv=None) -> int:
     try:
         scene = scenes.load(args.scene)
         if args.spp is not None or args.pattern is not None:
-            scene = scene.with_overrides(spp=args.spp, pattern=args.pattern)
+            scene = scenes.with_overrides(scene, spp=args.spp, pattern=args.pattern)
     except scenes.SceneError as exc:
         print(exc, file=sys.stderr)
         return 2

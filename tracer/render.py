@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import scenes
 from scenes import Scene
 from scenes.export import camera_basis
 from scenes.fields import MAX_SPP
@@ -121,7 +122,7 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
     if not isinstance(scene, Scene):
         raise TypeError("tracer.render takes a scenes.Scene (use scenes.load(path))")
     if spp is not None or pattern is not None:  # spp=0 or pattern="" is refused there, never ignored
-        scene = scene.with_overrides(spp=spp, pattern=pattern)
+        scene = scenes.with_overrides(scene, spp=spp, pattern=pattern)
     st = scene.render
     if threads is None:
         threads = os.cpu_count() or 1
@@ -203,7 +204,7 @@ def sample_points(scene: Scene, *, spp: int, pattern: str = "jittered", seed: in
     Recorded by the renderer itself while it renders (a debug output of the same code path), so tests of
     the sampler test the sampler that renders, not a Python copy of it.
     """
-    scene = scene.with_overrides(spp=spp, pattern=pattern)
+    scene = scenes.with_overrides(scene, spp=spp, pattern=pattern)
     h, w = scene.camera.height, scene.camera.width
     points = np.full((h, w, spp, 2), np.nan)
     render(scene, threads=threads, seed=seed, faults=faults, _points=points)
@@ -229,7 +230,7 @@ def ray_tree(scene: Scene, x: int, y: int, *, sample: int = 0, spp: int | None =
     if not isinstance(scene, Scene):
         raise TypeError("tracer.ray_tree takes a scenes.Scene (use scenes.load(path))")
     if spp is not None or pattern is not None:
-        scene = scene.with_overrides(spp=spp, pattern=pattern)
+        scene = scenes.with_overrides(scene, spp=spp, pattern=pattern)
     st = scene.render
     w, h = scene.camera.width, scene.camera.height
     for name, v, hi in (("x", x, w), ("y", y, h), ("sample", sample, st.spp)):
