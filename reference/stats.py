@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats as _st
 
 
 def sidak(alpha: float, m: int) -> float:
@@ -37,14 +36,14 @@ def welch_p(mean_a, var_a, n_a, mean_b, var_b, n_b):
     dfa, dfb = max(n_a - 1, 1), max(n_b - 1, 1)
     df = denom ** 2 / ((va ** 2) / dfa + (vb ** 2) / dfb + floor ** 2 / 1e6 + 1e-300)
     df = np.clip(df, 1.0, 1e6)
-    return 2 * _st.t.sf(np.abs(t), df)
+    return 2 * _special().stdtr(df, -np.abs(t))  # scipy.stats.t.sf, without importing scipy.stats
 
 
 def z_p(mean_test, mean_ref, var):
     """Two-sided z-test p-values with a known variance of the difference."""
     z = (np.asarray(mean_test, np.float64) - mean_ref) / np.sqrt(np.asarray(var, np.float64)
                                                                    + variance_floor(mean_test, mean_ref))
-    return 2 * _st.norm.sf(np.abs(z))
+    return 2 * _special().ndtr(-np.abs(z))  # scipy.stats.norm.sf
 
 
 @dataclass
@@ -99,4 +98,11 @@ def region_bias(test, test_var, ref, ref_var, mask, allowance: float = 0.0) -> B
     se = float(np.sqrt((sd ** 2).sum()) / n)
     excess = np.sign(mean) * max(0.0, abs(mean) - allowance)
     z = excess / se if se > 0 else (0.0 if excess == 0 else float("inf"))
-    return BiasTest(mean, se, float(z), float(2 * _st.norm.sf(abs(z))))
+    return BiasTest(mean, se, float(z), float(2 * _special().ndtr(-abs(z))))
+
+
+def _special():
+    """scipy.special, imported on first use (scipy.stats, which computes the same functions through it,
+    takes seconds to import)."""
+    from scipy import special
+    return special

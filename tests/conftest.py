@@ -2,7 +2,6 @@
 ``whitted`` fixture come from the package's pytest plugin (reports/plugin.py), as they do for a user."""
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -14,12 +13,6 @@ OUT = ROOT / "out" / "gate"
 
 def pytest_configure(config):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    # Fuzzing explores new inputs on every local run; in CI (CI=true) it replays a fixed sequence, so that
-    # a submission's fate never rests on the draw. Failures found locally are kept in .hypothesis/.
-    from hypothesis import settings
-    settings.register_profile("ci", derandomize=True, print_blob=True)
-    if os.environ.get("CI"):
-        settings.load_profile("ci")
 
 
 @pytest.fixture(scope="session")

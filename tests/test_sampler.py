@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy import stats
 
 import scenes
 import tracer
@@ -38,6 +37,7 @@ def offsets(points: np.ndarray, k: int):
 
 def sampler_problems(points: np.ndarray, k: int) -> list[str]:
     """Every way the points fail to be independent, stratified and uniform (empty when they pass)."""
+    from scipy import stats  # imported when a test runs: scipy.stats takes seconds to import
     problems = []
     u, v, a, b = offsets(points, k)
     s = np.arange(k * k)

@@ -9,8 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 import scenes
 from scenes.meshio import write_ply
@@ -259,19 +257,33 @@ def test_render_overrides_are_validated():
     assert scenes.with_overrides(s, spp=8, pattern="jittered").render.spp == 8
 
 
-toml_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True) | st.text(max_size=8),
-    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=4),
-    max_leaves=12)
+# Hypothesis is imported when its tests run, not when the suite is collected (its import is most of a
+# second and a half of the collection's time).
+
+def hypothesis_profile():
+    """Fuzzing explores new inputs on every local run; in CI (CI=true) it replays a fixed sequence, so that
+    a submission's fate never rests on the draw. Failures found locally are kept in .hypothesis/."""
+    import os
+
+    from hypothesis import HealthCheck, settings
+    settings.register_profile("ci", derandomize=True, print_blob=True)
+    settings.register_profile("local")
+    settings.load_profile("ci" if os.environ.get("CI") else "local")
+    return settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.text(max_size=400))
-def test_fuzz_text_never_raises_anything_but_scene_error(text):
-    try:
-        scenes.loads(text)
-    except scenes.SceneError:
-        pass
+def test_fuzz_text_never_raises_anything_but_scene_error():
+    from hypothesis import given
+    from hypothesis import strategies as st
+
+    @hypothesis_profile()
+    @given(st.text(max_size=400))
+    def check(text):
+        try:
+            scenes.loads(text)
+        except scenes.SceneError:
+            pass
+    check()
 
 
 def _mutate(base: dict, path, value):
@@ -300,21 +312,32 @@ def _to_toml(value) -> str:
     return "\n".join(f"{json.dumps(k)} = {scalar(v)}" for k, v in value.items() if v is not None) + "\n"
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.sampled_from([("camera", "width"), ("camera", "eye"), ("camera", "fov_y"), ("render", "spp"),
-                        ("render", "background"), ("lights", 0, "intensity"), ("lights", 0, "type"),
-                        ("materials", "white", "albedo"), ("materials", "white", "type"), ("shapes", 0, "radius"),
-                        ("shapes", 0, "type"), ("shapes", 0, "material"), ("shapes",), ("camera",), ("format",)]),
-       toml_values)
-def test_fuzz_structure_never_raises_anything_but_scene_error(path, value):
+def test_fuzz_structure_never_raises_anything_but_scene_error():
     import tomllib
-    doc = _mutate(tomllib.loads(BASE), path, value)
-    try:
-        text = _to_toml(doc)
-        tomllib.loads(text)
-    except Exception:
-        return
-    try:
-        scenes.loads(text)
-    except scenes.SceneError:
-        pass
+
+    from hypothesis import given
+    from hypothesis import strategies as st
+    toml_values = st.recursive(
+        st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True) | st.text(max_size=8),
+        lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=4),
+        max_leaves=12)
+    paths = st.sampled_from([("camera", "width"), ("camera", "eye"), ("camera", "fov_y"), ("render", "spp"),
+                             ("render", "background"), ("lights", 0, "intensity"), ("lights", 0, "type"),
+                             ("materials", "white", "albedo"), ("materials", "white", "type"),
+                             ("shapes", 0, "radius"), ("shapes", 0, "type"), ("shapes", 0, "material"), ("shapes",),
+                             ("camera",), ("format",)])
+
+    @hypothesis_profile()
+    @given(paths, toml_values)
+    def check(path, value):
+        doc = _mutate(tomllib.loads(BASE), path, value)
+        try:
+            text = _to_toml(doc)
+            tomllib.loads(text)
+        except Exception:
+            return
+        try:
+            scenes.loads(text)
+        except scenes.SceneError:
+            pass
+    check()
