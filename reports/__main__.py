@@ -170,6 +170,9 @@ def summary_table(results: dict) -> str:
         lines.append(f"\nspeed against accuracy: {'quick sweep of this run' if sp['source'] == 'quick' else 'make bench of ' + str(sp['generated'])}")
     if results.get("phases"):
         lines.append("phases: " + ", ".join(f"{k.split(':')[0]} {v:.1f} s" for k, v in results["phases"].items()))
+    if results.get("suite_seconds"):
+        ss = results["suite_seconds"]
+        lines.append(f"time: {ss['total']:.1f} s, of which the tracer {ss['tracer']:.1f} s and the suite {ss['suite']:.1f} s")
     lines.append(f"\n{sm['passed']} of {sm['scenes']} scenes pass; Mitsuba {results['versions']['variant']}"
                  f" ({results['versions']['variant_reason']}); {results['seconds']:.1f} s")
     return "\n".join(lines)

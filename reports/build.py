@@ -286,10 +286,13 @@ def run_scene(path: Path, opts: Options, bar=None, page: str | None = None) -> d
         d["diagnosis"] = note
         entry["verdicts"][mode] = d
         passed &= v.passed
-    masks = regions.regions(ref.aovs, len(scene.lights))
     try:
-        entry["mitsuba"] = _mitsuba_timing(scene)
+        # Information beside the gate, for the built-in tracer or when asked (--path-spp): Mitsuba's own
+        # time on the scene and the path-traced comparison. Another tracer's run is the gate alone.
+        if opts.tracer is None or opts.path_spp:
+            entry["mitsuba"] = _mitsuba_timing(scene)
         if opts.path_spp:
+            masks = regions.regions(ref.aovs, len(scene.lights))
             pt = _path_comparison(scene, ref.exact, masks, folder, opts.path_spp)
             for key, v in pt["variants"].items():
                 v["png"] = os.path.relpath(folder / f"path_{key}.png", opts.out)
@@ -467,5 +470,13 @@ def run(paths: list[Path], opts: Options) -> dict:
     results["bench"] = results["speed"]["data"] if results["speed"] else None
     results["seconds"] = time.perf_counter() - t0
     results["phases"] = phases
+    if opts.tracer is not None:  # what the suite itself took: the whole run less the tracer's own runs
+        def tracer_seconds(sc):
+            if sc.get("seeds"):
+                return sum(float(r.get("seconds") or 0) for r in sc["seeds"]["per_seed"])
+            return sum(float((v.get("render_stats") or {}).get("seconds") or 0) for v in sc.get("verdicts", {}).values())
+        tracer_s = sum(tracer_seconds(sc) for sc in results["scenes"])
+        results["suite_seconds"] = {"total": results["seconds"], "tracer": tracer_s,
+                                    "suite": results["seconds"] - tracer_s}
     (opts.out / "results.json").write_text(json.dumps(results, indent=2))
     return results
