@@ -128,15 +128,29 @@ def _define(mi, dr):
             return f"Whitted[max_depth={self.max_depth}]"
 
         # ---- shared pieces ------------------------------------------------------------------------
-        def _offset_p(self, si, d):
+        def _constants(self, jit: bool) -> dict:
+            """The ray-start rule's sizes and the weight cutoff, each the float it always was. In the JIT
+            variants they are opaque (kernel parameters, not literals), so that the conditioning's renders,
+            which differ only in these values, share compiled kernels: most of a reference's first-run time
+            was LLVM compiling one kernel set per value."""
             rule, size = self.ray_start
+            vals = {"size": size, "eps_size": RAY_EPSILON * size, "two_size": 2.0 * size,
+                    "keep": 1.0 - (SHADOW_EPSILON * size if rule == "mitsuba" else 0.0), "min_weight": self.min_weight}
+            if jit:
+                vals = {k: dr.opaque(mi.Float, v) for k, v in vals.items()}
+            self._k = vals
+            return vals
+
+        def _offset_p(self, si, d):
+            rule, _ = self.ray_start
+            k = self._k
             if rule == "ray":
-                return dr.fma(d, size, si.p)
+                return dr.fma(d, k["size"], si.p)
             if rule == "mitsuba":
                 a = dr.abs(si.p)
-                mag = (1.0 + dr.maximum(dr.maximum(a.x, a.y), a.z)) * (RAY_EPSILON * size)
+                mag = (1.0 + dr.maximum(dr.maximum(a.x, a.y), a.z)) * k["eps_size"]
             else:
-                mag = mi.Float(size)
+                mag = mi.Float(k["size"])
             return dr.fma(dr.mulsign(mag, dr.dot(si.n, d)), si.n, si.p)
 
         def _spawn(self, si, d):
@@ -149,18 +163,18 @@ def _define(mi, dr):
             """``si.spawn_ray_to`` under the ray-start rule."""
             if self.ray_start == MITSUBA_START:
                 return si.spawn_ray_to(target)
-            rule, size = self.ray_start
+            rule, _ = self.ray_start
+            k = self._k
             if rule == "ray":
                 to = target - si.p
                 dist = dr.norm(to)
                 d = to / dist
-                return mi.Ray3f(mi.Ray3f(dr.fma(d, size, si.p), d), dr.maximum(dist - 2.0 * size, 0.0))
+                return mi.Ray3f(mi.Ray3f(dr.fma(d, k["size"], si.p), d), dr.maximum(dist - k["two_size"], 0.0))
             o = self._offset_p(si, target - si.p)
             d = target - o
             dist = dr.norm(d)
-            short = SHADOW_EPSILON * size if rule == "mitsuba" else 0.0
             # (ray, maxt): Ray3f(o, d, x) would take x for the time, not the distance
-            return mi.Ray3f(mi.Ray3f(o, d / dist), dist * (1.0 - short))
+            return mi.Ray3f(mi.Ray3f(o, d / dist), dist * k["keep"])
 
         def _shape_index(self, si, active):
             idx = mi.Float(0.0)
@@ -199,6 +213,7 @@ def _define(mi, dr):
 
         # ---- vectorised: one loop over the ray tree ----------------------------------------------
         def _sample_vector(self, scene, ray, active):
+            self._constants(jit=True)
             D, K = self.stack_size, self.n_lights
             ctx_any, ctx_refl, ctx_refr = mi.BSDFContext(), mi.BSDFContext(), mi.BSDFContext()
             ctx_refl.component, ctx_refr.component = 0, 1
@@ -257,9 +272,9 @@ def _define(mi, dr):
 
                 # The tree's bounds (MIN_WEIGHT, MAX_SPECULAR_RAYS), in the tracer's order: reflection first.
                 w_next = dr.select(mirror, w_m, w_r)
-                cont = spec & (dr.max(thr * w_next) >= self.min_weight) & (spent < MAX_SPECULAR_RAYS)
+                cont = spec & (dr.max(thr * w_next) >= self._k["min_weight"]) & (spent < MAX_SPECULAR_RAYS)
                 spent = dr.select(cont, spent + 1, spent)
-                push = is_glass & (dr.max(thr * w_t) >= self.min_weight) & (spent < MAX_SPECULAR_RAYS)
+                push = is_glass & (dr.max(thr * w_t) >= self._k["min_weight"]) & (spent < MAX_SPECULAR_RAYS)
                 spent = dr.select(push, spent + 1, spent)
                 if D > 0:
                     rt = self._spawn(si, si.to_world(bs_t.wo))
@@ -371,6 +386,7 @@ def _define(mi, dr):
             return L
 
         def _sample_scalar(self, scene, ray, rec=None):
+            self._constants(jit=False)
             zero = mi.Spectrum(0.0)
             info = {"refl": 0.0, "refr": 0.0, "diffuse": 0.0, "shape": 0.0, "near": 0.0, "occ": [0.0] * self.n_lights,
                     "spent": 0, "C": [zero, zero, zero]}
