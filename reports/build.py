@@ -258,9 +258,10 @@ def run_scene(path: Path, opts: Options, bar=None, page: str | None = None) -> d
         ref_m, note = ref, None
         try:
             if opts.tracer is not None and len(opts.tracer.seeds) > 1:
-                cand, stats, ref_m, entry["seeds"] = _several_seeds(opts.tracer, scene, mode, folder / "tracer" / mode)
+                cand, stats, ref_m, entry["seeds"] = _several_seeds(opts.tracer, scene, mode, folder / "tracer" / mode,
+                                                                    stored=ref)
             elif opts.tracer is not None:
-                cand, stats, ref_m = external_candidate(opts.tracer, scene, mode, folder / "tracer" / mode)
+                cand, stats, ref_m = external_candidate(opts.tracer, scene, mode, folder / "tracer" / mode, stored=ref)
             elif opts.candidate_fn is not None:
                 cand, stats = opts.candidate_fn(scene, mode), {}
             else:
@@ -317,13 +318,13 @@ def run_scene(path: Path, opts: Options, bar=None, page: str | None = None) -> d
     return entry
 
 
-def _several_seeds(t, scene, mode: str, folder: Path):
+def _several_seeds(t, scene, mode: str, folder: Path, stored=None):
     """Each of the tracer's seeds gated; the candidate the report shows is the first that fails (or the
     first seed's when all pass), and the record lists every seed's verdict."""
     from reference import gate
     shown, record = None, []
     for seed in t.seeds:
-        cand, stats, ref = external_candidate(t, scene, mode, folder / f"seed{seed}", seed=seed)
+        cand, stats, ref = external_candidate(t, scene, mode, folder / f"seed{seed}", seed=seed, stored=stored)
         v = gate.evaluate(scene, cand, ref, mode=mode)
         record.append({"seed": seed, "passed": v.passed, "worst": v.to_dict()["worst"] if not v.passed else None,
                        "seconds": stats["seconds"]})
@@ -337,12 +338,16 @@ def _several_seeds(t, scene, mode: str, folder: Path):
     return shown[0], shown[1], shown[2], summary
 
 
-def external_candidate(t, scene, mode: str, folder: Path, seed: int = 0):
+def external_candidate(t, scene, mode: str, folder: Path, seed: int = 0, stored=None):
     """Runs an external tracer for one mode: its Candidate, its stats, and the reference to compare with
-    (exact: the reference at the tracer's own k x k centres, made on demand)."""
+    (exact: the reference at the tracer's own k x k centres, made on demand; ``stored``: the scene's stored
+    reference when the caller has it loaded already)."""
     from reference import cache, gate
     spp = t.spp_for(scene)
-    ref = cache.exact_reference(scene, spp) if mode == "exact" else None
+    if mode == "exact":
+        ref = stored if stored is not None and spp == scene.render.spp else cache.exact_reference(scene, spp)
+    else:
+        ref = stored
     img, components, seconds = t.run(scene, folder, spp=spp, seed=seed)
     variance = t.last_variance if mode == "statistical" else None  # the variance layer (external.read_variance)
     cand = gate.Candidate(img, spp, t.effective_pattern, variance, label=t.label, seconds=seconds,

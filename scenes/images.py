@@ -40,28 +40,44 @@ def write_exr(path, image: np.ndarray, extra: dict[str, np.ndarray] | None = Non
 
 
 def read_exr(path, channel: str = "RGB") -> np.ndarray:
-    """Reads the RGB channels of an EXR file as H x W x 3 float32 (or a named single channel)."""
-    import OpenEXR
-
+    """Reads the RGB channels of an EXR file as H x W x 3 float32 (or a named single channel or layer)."""
     path = Path(path)
+    chans = _decoded(path)
+    if channel in chans:
+        a = chans[channel]
+    elif channel == "RGB" and all(c in chans for c in ("R", "G", "B")):
+        a = np.stack([chans[c] for c in "RGB"], axis=-1)
+    elif channel == "RGB" and "RGBA" in chans:
+        a = chans["RGBA"][..., :3]
+    else:
+        raise ImageError(f"{path}: no channel {channel!r} (has {', '.join(chans)})")
+    return np.array(a, dtype=np.float32, order="C")  # a copy: the decoded file is kept for the next channel
+
+
+_DECODED: dict = {}  # the last file decoded, by (path, inode, size, mtime): its channels
+
+
+def _decoded(path: Path) -> dict:
+    """Every channel of one EXR file, decoded once: reading a reference's image, AOVs, components and
+    conditioning channels one by one decoded the whole file each time (most of a gate run's own time)."""
+    import OpenEXR
+    try:
+        st = path.stat()
+    except OSError:
+        raise ImageError(f"{path}: file does not exist") from None
     if not path.is_file():
         raise ImageError(f"{path}: file does not exist")
+    key = (str(path.resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    if key in _DECODED:
+        return _DECODED[key]
     try:
         with OpenEXR.File(str(path), separate_channels=False) as f:
-            chans = f.channels()
-            if channel in chans:
-                a = np.asarray(chans[channel].pixels, dtype=np.float32)
-            elif channel == "RGB" and all(c in chans for c in ("R", "G", "B")):
-                a = np.stack([np.asarray(chans[c].pixels, np.float32) for c in "RGB"], axis=-1)
-            elif channel == "RGB" and "RGBA" in chans:
-                a = np.asarray(chans["RGBA"].pixels, dtype=np.float32)[..., :3]
-            else:
-                raise ImageError(f"{path}: no channel {channel!r} (has {', '.join(chans)})")
-    except ImageError:
-        raise
+            chans = {name: np.asarray(c.pixels) for name, c in f.channels().items()}
     except Exception as exc:  # OpenEXR raises plain exceptions for corrupt files
         raise ImageError(f"{path}: not a readable EXR file ({exc})") from None
-    return np.ascontiguousarray(a)
+    _DECODED.clear()
+    _DECODED[key] = chans
+    return chans
 
 
 EXR_PIXEL_TYPES = {0: "uint", 1: "half", 2: "float"}
@@ -144,13 +160,8 @@ def component_channels(components: dict[str, np.ndarray]) -> dict[str, np.ndarra
 
 
 def exr_channel_names(path) -> set[str]:
-    """The names of every channel of an EXR file ('R', 'direct.R', ...)."""
-    import OpenEXR
-    try:
-        with OpenEXR.File(str(path), separate_channels=True) as f:
-            return set(f.channels())
-    except Exception as exc:
-        raise ImageError(f"{path}: not a readable EXR file ({exc})") from None
+    """The names of every channel of an EXR file ('R', 'direct.R', ...), from its header alone."""
+    return set(exr_header(path)["channels"])
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
