@@ -189,11 +189,19 @@ def test_the_cutoff_probe_brackets_every_cutoff(mi_variant):
     ref = store.load(s, kinds=("exact",))
     none = render_whitted(s, min_weight=0.0).image.astype(np.float64)
     mid = render_whitted(s, min_weight=integrator.MIN_WEIGHT / 10).image.astype(np.float64)
-    base = ref.exact.astype(np.float64)
+    # The bracket is a property of one machine's renders: the stored image was made on another CPU, and a
+    # few of cornell_box's ill-conditioned pixels (0.03 % here, on an AMD EPYC) differ from a fresh render
+    # by up to 0.11 there, so the fresh render at the default cutoff is the base.
+    base = render_whitted(s).image.astype(np.float64)
     lo, hi = np.minimum(base, none), np.maximum(base, none)
     assert ((mid >= lo - 1e-6 * (1 + lo)) & (mid <= hi + 1e-6 * (1 + hi))).all()
     assert (none >= base - 1e-6 * (1 + base)).all()  # more of the tree is never less light
-    assert ref.conditioning.cutoff.sum() > 0 and not ref.conditioning.outside("image", none, base, 1e-4, 1e-3).any()
+    # The stored mask brackets the cutoff's moves: no-cutoff pixels leave the stored ranges only where this
+    # machine's own default render does (1 pixel of cornell_box on the EPYC, none where it was made).
+    stored = ref.exact.astype(np.float64)
+    machine = ref.conditioning.outside("image", base, stored, 1e-4, 1e-3)
+    assert ref.conditioning.cutoff.sum() > 0 and machine.mean() < 1e-3
+    assert not (ref.conditioning.outside("image", none, stored, 1e-4, 1e-3) & ~machine).any()
 
 
 @pytest.mark.parametrize("name", ["glass_sphere", "cornell_box", "directional_sun"])
