@@ -59,6 +59,9 @@ def main(argv=None) -> int:
         return _run(cmd, rest)
     except SystemExit as exc:  # argparse's own --help (0) and usage errors (2)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    except KeyboardInterrupt:
+        print(f"{PROG} {cmd}: interrupted", file=sys.stderr)
+        return 130
 
 
 def _run(cmd: str, rest: list[str]) -> int:
