@@ -15,7 +15,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
-EXAMPLE = f"{PY} {ROOT}/examples/numpy_whitted.py {{scene_json}} {{out}} --spp {{spp}} --pattern {{pattern}} --seed {{seed}}"
+# The example without its variance layer: the table was designed and measured against the z-test on the
+# reference's own variance. With the layer, the Welch test takes the tracer's own (never below the
+# reference's), and two of the example's five statistical faults read differently: jitter_x_only passes
+# every scene (its striped samples claim more variance) and jitter_one_stratum is named the shadow step.
+EXAMPLE = (f"{PY} {ROOT}/examples/numpy_whitted.py {{scene_json}} {{out}} --spp {{spp}} --pattern {{pattern}} "
+           "--seed {seed} --no-variance")
 CORE = f"{PY} -m tracer render {{scene}} -o {{out}} --spp {{spp}} --pattern {{pattern}} --seed {{seed}} --force"
 
 # name, where it is planted, its --fault, the mode it is gated in, the step it breaks

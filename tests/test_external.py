@@ -157,7 +157,7 @@ def test_the_pytest_plugin_gates_a_program_in_its_mode_and_fails_a_wrong_one():
     r = run("-k", "glass_prism", "--whitted-tracer-cmd", wrong, "--whitted-pattern", "centers")
     assert r.returncode == 1 and "glass_prism (exact): FAILED" in r.stdout, r.stdout[-3000:]
     # every canonical scene and nothing else: the suite's own tests stay out of a user's run
-    r = run("--collect-only", "-q", "--whitted-tracer-cmd", BUILTIN, "--whitted-pattern", "centers")
+    r = run("--collect-only", "--whitted-tracer-cmd", BUILTIN, "--whitted-pattern", "centers")
     ids = [l for l in r.stdout.splitlines() if "::" in l]
     assert len(ids) == len(scenes.canonical()) and all(i.startswith("whitted-gate::") for i in ids), r.stdout[-2000:]
 
