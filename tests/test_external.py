@@ -290,9 +290,15 @@ def test_an_unwritable_junit_file_is_a_setup_error(tmp_path):
     assert "Traceback" not in r.stderr and results is not None  # the report itself was written
 
 
-def test_pytest_refuses_a_bad_tracer_declaration_with_one_line():
-    r = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_gate.py::test_gate",
-                        "--tracer-cmd", "prog {scene} {out} {bogus}"], cwd=ROOT, capture_output=True, text=True,
-                       timeout=300)
-    assert r.returncode == 4 and "unknown placeholder {bogus}" in r.stderr + r.stdout
+@pytest.mark.parametrize("args,says", [
+    (["--whitted-tracer-cmd", "prog {scene} {out} {bogus}"], "unknown placeholder {bogus}"),
+    (["--whitted-tracer-cmd", "prog {scene} {out}", "--whitted-pattern", "centers", "--whitted-seeds", "0,1"],
+     "--whitted-seeds: only a jittered tracer"),
+    (["--whitted-tracer-cmd", "prog {scene} {out}", "--whitted-timeout", "inf"], "--whitted-timeout: seconds"),
+    (["--whitted-tracer-cmd", "prog {scene} {out}", "--whitted-scene", "nowhere.toml"], "nowhere.toml: file does not exist"),
+])
+def test_the_plugin_refuses_a_bad_tracer_declaration_with_one_line(args, says):
+    r = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *args], cwd=ROOT, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 4 and says in r.stderr + r.stdout, r.stdout[-1500:] + r.stderr[-1500:]
     assert "Traceback" not in r.stderr

@@ -31,6 +31,13 @@ def alive(marker: str, but: int | None = None) -> list[int]:
     return out
 
 
+def default_sigint():
+    """For a child that must see Ctrl-C as a user's terminal sends it: a run started in the background by a
+    non-interactive shell (as a CI script may be) inherits SIGINT ignored, and Python then never raises
+    KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def marker_sleep(seconds: int) -> tuple[str, str]:
     """A sleep that can be found again: a shell loop named by a fresh marker."""
     m = f"hostile-{uuid.uuid4().hex[:12]}"
@@ -77,7 +84,7 @@ def test_ctrl_c_stops_the_tracer_too(tmp_path):
     m, sleeper = marker_sleep(120)
     p = subprocess.Popen([PY, "-m", "reports", str(SCENE), "--out", str(tmp_path / "r"), "--path-spp", "0",
                           "--no-sweeps", "--tracer-cmd", f"{sleeper}; {BUILTIN}"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint,
                          env={**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")})
     deadline = time.monotonic() + 60
     while not alive(m, but=p.pid) and time.monotonic() < deadline:  # the job's own command line holds it too
@@ -266,7 +273,8 @@ def test_the_old_report_stays_whole_until_the_new_one_is_complete(tmp_path):
     for how in (signal.SIGINT, signal.SIGKILL):
         p = subprocess.Popen([PY, "-m", "reports", str(SCENE), "--out", str(out), "--path-spp", "0", "--no-sweeps",
                               "--tracer-cmd", f"{sleeper}; {BUILTIN}"], cwd=ROOT, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True, env={**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")})
+                             stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint,
+                             env={**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")})
         deadline = time.monotonic() + 60
         while not alive(m, but=p.pid) and time.monotonic() < deadline:
             time.sleep(0.2)
