@@ -27,6 +27,7 @@ from scenes import Scene
 from scenes.images import ImageError
 
 from . import conditioning, integrator, store
+from .supervise import pid_alive
 
 CACHE_FORMAT = 2  # bump when an entry's files or meta.json change
 FILES = ("exact.exr", "conditioning.exr")
@@ -78,18 +79,8 @@ def _sweep(parent: Path) -> None:
         return
     for p in parent.glob(".tmp-*"):
         parts = p.name.split("-")
-        if len(parts) >= 3 and parts[1].isdigit() and not _alive(int(parts[1])):
+        if len(parts) >= 3 and parts[1].isdigit() and not pid_alive(int(parts[1])):
             shutil.rmtree(p, ignore_errors=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _sha(path: Path) -> str:

@@ -111,6 +111,17 @@ class _Tail:
         return clean(bytes(self.buf[-self.size:]).decode("utf-8", "replace"))
 
 
+def pid_alive(pid: int) -> bool:
+    """Is a process of this id running (one of another user's counts)? For sweeping what dead runs left."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def clean(text: str) -> str:
     """Text another program wrote, safe to show: its control characters (ESC, BEL, NUL ...; newline and tab
     stay) become U+FFFD."""

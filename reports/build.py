@@ -17,6 +17,7 @@ import numpy as np
 
 import scenes
 from reference import diagnosis, external
+from reference.supervise import pid_alive
 
 from . import quick
 from .runinfo import git_commit, machine, versions
@@ -69,16 +70,6 @@ def check_folder(out: Path, force: bool = False) -> None:
         raise ReportError(f"--out {out}: is not writable, so the old report cannot be replaced")
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _exchange(a: Path, b: Path) -> bool:
     """Swaps two paths in one step (Linux renameat2 RENAME_EXCHANGE); False where that is not available."""
     try:
@@ -116,7 +107,7 @@ def staged(out: Path, force: bool = False):
     for kind in ("new", "old"):
         for p in parent.glob(f".{glob.escape(out.name)}.{kind}-*"):
             pid = p.name.rsplit("-", 1)[-1]
-            if pid.isdigit() and not _pid_alive(int(pid)):
+            if pid.isdigit() and not pid_alive(int(pid)):
                 shutil.rmtree(p, ignore_errors=True)
     new = parent / f".{out.name}.new-{os.getpid()}"
     shutil.rmtree(new, ignore_errors=True)

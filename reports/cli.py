@@ -99,7 +99,7 @@ def export(argv: list[str], prog: str) -> int:
     if not args.json_out and not args.xml_out:
         ap.error("give --json OUT and/or --mitsuba-xml OUT")
     import scenes
-    from scenes.export import refuse_outputs, write_json
+    from scenes.export import refuse_outputs
     try:
         scene = scenes.load(args.scene)
         if args.spp is not None:
@@ -118,22 +118,13 @@ def export(argv: list[str], prog: str) -> int:
     if why:
         print(why, file=sys.stderr)
         return 2
-    target = args.json_out
-    try:
-        if args.json_out:
-            write_json(scene, Path(args.json_out))
-            print(f"{args.json_out}: written")
-        target = args.xml_out
-        if args.xml_out:
-            from reference.mitsuba_xml import write_mitsuba_xml
-            for p in write_mitsuba_xml(scene, Path(args.xml_out)):
-                print(f"{p}: written")
-    except OSError as exc:
-        print(f"{target}: cannot write ({exc.strerror or exc})", file=sys.stderr)
-        return 2
-    except ValueError as exc:  # a file name XML cannot carry
-        print(exc, file=sys.stderr)
-        return 2
+    if args.json_out:
+        from scenes.__main__ import write_export
+        if write_export(scene, args.json_out):
+            return 2
+    if args.xml_out:  # its outputs checked above, with the JSON's
+        from reference.__main__ import write_xml
+        return write_xml(args.scene, args.xml_out, spp=args.spp, force=True)
     return 0
 
 

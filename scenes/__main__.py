@@ -46,10 +46,8 @@ def main(argv=None, prog: str = "python -m scenes") -> int:
 
 
 def _export(ap, args) -> int:
-    from pathlib import Path
-
     from . import SceneError, load, with_overrides
-    from .export import refuse_outputs, write_json
+    from .export import refuse_outputs
     try:
         scene = load(args.scene)
         if args.spp is not None:
@@ -61,12 +59,20 @@ def _export(ap, args) -> int:
     if why:
         print(why, file=sys.stderr)
         return 2
+    return write_export(scene, args.json_out)
+
+
+def write_export(scene, out) -> int:
+    """Writes the JSON export of ``scene`` to ``out`` (checked by the caller): 0, or 2 with one line."""
+    from pathlib import Path
+
+    from .export import write_json
     try:
-        write_json(scene, Path(args.json_out))
+        write_json(scene, Path(out))
     except OSError as exc:
-        print(f"{args.json_out}: cannot write ({exc.strerror or exc})", file=sys.stderr)
+        print(f"{out}: cannot write ({exc.strerror or exc})", file=sys.stderr)
         return 2
-    print(f"{args.json_out}: written")
+    print(f"{out}: written")
     return 0
 
 

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 
-import scenes
 import tracer
 from reference import gate, store
 
