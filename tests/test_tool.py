@@ -49,6 +49,8 @@ def test_usage_errors_exit_2_and_a_failed_check_exits_1(tmp_path):
     assert r.returncode == 2 and "--seeds: only a jittered tracer" in r.stderr
     r = run_whitted("gate", SCENE, "--tracer-cmd", BUILTIN, "--pattern", "jittered", "--seeds", "3-1")
     assert r.returncode == 2 and "--seeds" in r.stderr and "Traceback" not in r.stderr
+    r = run_whitted("gate", SCENE, "--tracer-cmd", BUILTIN, "--path-spp", "-1")
+    assert r.returncode == 2 and "--path-spp: from 0 to 65536" in r.stderr
     assert run_whitted("references", "status", SCENE).returncode == 0
 
 
