@@ -14,7 +14,6 @@ that is gone) are removed by the next run.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -83,10 +82,6 @@ def _sweep(parent: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
-def _sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _make(scene: Scene, spp: int, entry: Path) -> None:
     from .render import render_whitted
     entry.parent.mkdir(parents=True, exist_ok=True)
@@ -97,7 +92,7 @@ def _make(scene: Scene, spp: int, entry: Path) -> None:
         store.write_exact(tmp / "exact.exr", r)
         cond.write(tmp / "conditioning.exr")
         meta = {"scene_digest": scene.digest, "cache": True, "cache_format": CACHE_FORMAT, **store._versions(),
-                "files": {f: _sha(tmp / f) for f in FILES},
+                "files": {f: store._sha(tmp / f) for f in FILES},
                 "images": {"exact": {"spp": spp, "pattern": "centers", "seed": 0, "seconds": r.seconds,
                                      "aovs": list(r.aovs), "components": list(r.components)},
                            "conditioning": info}}
@@ -126,7 +121,7 @@ def _read(scene: Scene, spp: int, entry: Path) -> store.Reference:
                                        for k in ("aovs", "components")):
         raise DamagedEntry(f"{entry}/meta.json: images.exact is malformed")
     for f in FILES:
-        if _sha(entry / f) != files.get(f):
+        if store._sha(entry / f) != files.get(f):
             raise DamagedEntry(f"{entry}/{f}: does not match its recorded sha256")
     ref = store.Reference(key=store.scene_key(scene.path), meta=meta)
     store.read_exact(ref, entry / "exact.exr", entry / "conditioning.exr")

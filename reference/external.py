@@ -43,7 +43,7 @@ LABEL = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 def parse_seeds(text: str, flag: str = "--seeds") -> tuple[int, ...]:
-    """'0,1,2' or '0-7' (or a mix) as seeds; one line naming ``flag`` when it is not that."""
+    """'0,1,2' or '0-7' (or a mix) as seeds; one line naming ``flag`` when it is not that form."""
     seeds: list[int] = []
     try:
         for part in (p.strip() for p in text.split(",")):
@@ -56,9 +56,7 @@ def parse_seeds(text: str, flag: str = "--seeds") -> tuple[int, ...]:
                 seeds.append(int(part))
     except ValueError:
         raise UsageError(f"{flag}: seeds as 0,1,2 or 0-7 (got {text!r})") from None
-    if not seeds or len(set(seeds)) != len(seeds) or not all(0 <= s < 2 ** 63 for s in seeds):
-        raise UsageError(f"{flag}: distinct seeds from 0 to 2^63 - 1 (got {text!r})")
-    return tuple(seeds)
+    return tuple(seeds)  # their range and distinctness: Tracer checks them
 
 
 class TracerError(RuntimeError):
@@ -289,59 +287,47 @@ VARIANCE_LAYER = "variance"  # variance.R, variance.G, variance.B: the variance 
 
 
 def read_variance(path: Path, scene) -> np.ndarray | None:
-    """The optional ``variance`` layer: per pixel and channel, the variance of the pixel's mean estimate
-    (the sample variance over its spp samples, divided by spp). The statistical gate's Welch test uses it;
-    without it the test falls back to the reference's own per-sample variance (a z-test)."""
-    from scenes.images import ImageError, exr_channel_names, read_exr
-    if not path.is_file():
-        return None
-    try:
-        names = exr_channel_names(path)
-    except ImageError:
-        return None  # read_image names what is wrong with the file
-    have = [ch for ch in "RGB" if f"{VARIANCE_LAYER}.{ch}" in names]
-    if not have:
-        return None
-    if len(have) < 3:
-        raise TracerError(f"{path.name}: the variance layer has only {', '.join('variance.' + h for h in have)}; "
-                          "write R, G and B")
-    check_header(path, scene)
-    try:
-        v = read_exr(path, VARIANCE_LAYER)
-    except ImageError as exc:
-        raise TracerError(str(exc).replace(str(path), path.name)) from None
-    bad = int((~np.isfinite(v)).any(-1).sum())
-    if bad:
-        raise TracerError(f"{path.name}: the variance layer has {bad} NaN or infinite pixels")
-    if (v < 0).any():
-        raise TracerError(f"{path.name}: the variance layer has {int((v < 0).any(-1).sum())} negative pixels")
-    return v
+    """The optional ``variance`` layer (the file already checked by read_image): per pixel and channel, the
+    variance of the pixel's mean estimate (the sample variance over its spp samples, divided by spp). The
+    statistical gate's Welch test uses it; without it the test takes the reference's own per-sample
+    variance (a z-test)."""
+    from scenes.images import exr_channel_names
+    return _layer(path, exr_channel_names(path), VARIANCE_LAYER, "the variance layer", "the variance layer",
+                  "negative pixels")
 
 
 def read_components(path: Path, scene) -> dict | None:
     """The optional component layers of a tracer's EXR (already checked by read_image), each checked."""
-    from scenes.images import ImageError, exr_channel_names, read_exr
+    from scenes.images import exr_channel_names
     names = exr_channel_names(path)
     out = {}
     for c in COMPONENTS:
-        have = [ch for ch in "RGB" if f"{c}.{ch}" in names]
-        if not have:
-            continue
-        if len(have) < 3:
-            raise TracerError(f"{path.name}: component layer {c!r} has only {', '.join(c + '.' + h for h in have)}; "
-                              "write R, G and B")
-        try:
-            a = read_exr(path, c)
-        except ImageError as exc:
-            raise TracerError(str(exc).replace(str(path), path.name)) from None
-        nan, inf = int(np.isnan(a).any(-1).sum()), int(np.isinf(a).any(-1).sum())
-        if nan or inf:
-            raise TracerError(f"{path.name}: component {c!r} has {nan} NaN and {inf} infinite pixels")
-        if (a < 0).any():
-            raise TracerError(f"{path.name}: component {c!r} has {int((a < 0).any(-1).sum())} pixels of negative "
-                              "radiance")
-        out[c] = a
+        a = _layer(path, names, c, f"component layer {c!r}", f"component {c!r}", "pixels of negative radiance")
+        if a is not None:
+            out[c] = a
     unknown = sorted({n.split(".")[0] for n in names if "." in n} - set(COMPONENTS) - {VARIANCE_LAYER})
     if unknown and not out:
         return None  # other layers (a renderer's own AOVs) are not ours to judge
     return out or None
+
+
+def _layer(path: Path, names: set, layer: str, as_layer: str, as_values: str, negative: str) -> np.ndarray | None:
+    """One optional RGB layer (``layer.R`` ...) of a tracer's EXR, or None where it wrote none; refused in
+    one line when a channel is missing or a value is NaN, infinite or negative."""
+    from scenes.images import ImageError, read_exr
+    have = [ch for ch in "RGB" if f"{layer}.{ch}" in names]
+    if not have:
+        return None
+    if len(have) < 3:
+        raise TracerError(f"{path.name}: {as_layer} has only {', '.join(layer + '.' + h for h in have)}; "
+                          "write R, G and B")
+    try:
+        a = read_exr(path, layer)
+    except ImageError as exc:
+        raise TracerError(str(exc).replace(str(path), path.name)) from None
+    nan, inf = int(np.isnan(a).any(-1).sum()), int(np.isinf(a).any(-1).sum())
+    if nan or inf:
+        raise TracerError(f"{path.name}: {as_values} has {nan} NaN and {inf} infinite pixels")
+    if (a < 0).any():
+        raise TracerError(f"{path.name}: {as_values} has {int((a < 0).any(-1).sum())} {negative}")
+    return a

@@ -3,25 +3,26 @@ meshes as binary PLY files beside it, for Mitsuba's own tools (``python -m refer
 ``whitted export --mitsuba-xml``)."""
 from __future__ import annotations
 
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
 from scenes import Scene
-from scenes.export import atomic_write
+from scenes.export import atomic_file, atomic_write
 from scenes.meshio import write_ply
 
-from .translate import bsdf_dict, scene_dict
+from .translate import bsdf_dict, scene_dict, shape_name
 
 
 def mesh_files(scene: Scene, path: Path) -> list[Path]:
     """The PLY files that ``write_mitsuba_xml(scene, path)`` writes beside the XML, one per mesh."""
     path = Path(path)
-    return [path.with_name(f"{path.stem}_mesh_shape_{i:05d}.ply") for i, s in enumerate(scene.shapes)
-            if s.kind == "mesh"]
+    return [_ply(path, shape_name(i)) for i, s in enumerate(scene.shapes) if s.kind == "mesh"]
+
+
+def _ply(path: Path, key: str) -> Path:
+    return path.with_name(f"{path.stem}_mesh_{key}.ply")
 
 
 def _xml_safe(text: str) -> str:
@@ -45,16 +46,16 @@ def write_mitsuba_xml(scene: Scene, path: Path, *, pattern: str | None = None, s
     written: list[Path] = []
     root = ET.Element("scene", version="3.0.0")
     root.append(ET.Comment(_xml_safe(
-        f" {scene.name}: made by python -m scenes export from {Path(scene.path).name}; render it with this "
-        "project's Whitted-like integrator (reference/integrator.py) to get the reference, or with any "
+        f" {scene.name}: made by whitted export (python -m reference xml) from {Path(scene.path).name}; "
+        "render it with this project's Whitted-like integrator (reference/integrator.py) to get the reference, or with any "
         "Mitsuba integrator ")))
     for key, value in d.items():
         if key == "type":
             continue
         if not isinstance(value, dict):  # a mitsuba.Mesh object
-            ply = path.with_name(f"{path.stem}_mesh_{key}.ply")
+            ply = _ply(path, key)
             shape = scene.shapes[int(key.split("_")[-1])]
-            _atomic_bytes(ply, lambda f, s=shape: write_ply(f, s.vertices, s.faces))
+            atomic_file(ply, lambda f, s=shape: write_ply(f, s.vertices, s.faces))
             written.append(ply)
             el = ET.SubElement(root, "shape", type="ply", id=key)
             ET.SubElement(el, "string", name="filename", value=ply.name)
@@ -67,19 +68,6 @@ def write_mitsuba_xml(scene: Scene, path: Path, *, pattern: str | None = None, s
     atomic_write(path, '<?xml version="1.0" encoding="utf-8"?>\n' + text + "\n")
     written.insert(0, path)
     return written
-
-
-def _atomic_bytes(path: Path, write) -> None:
-    """Calls ``write(tmp)`` and renames the file into place: a reader never sees half a PLY."""
-    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 _SHAPES = {"sphere", "rectangle", "ply"}

@@ -34,9 +34,7 @@ class ReportError(RuntimeError):
 
 def prepare_folder(out: Path, force: bool = False) -> None:
     """Empties ``out`` if it holds an earlier report; refuses a folder with anything else in it."""
-    if out.exists() and any(out.iterdir()) and not (out / MARKER).exists() and not force:
-        raise ReportError(f"{out} is not empty and holds no earlier report: choose another --out "
-                          f"(or pass --force to replace its contents)")
+    check_folder(out, force)
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
@@ -200,18 +198,10 @@ def _mitsuba_timing(scene) -> dict:
 
 def page_names(paths: list[Path]) -> list[str]:
     """Each scene's name in the report, and its page's: the file name, unless two scenes of the run share
-    it (the same file name in two folders), when the folder's name and a digest of the full path join it."""
-    import hashlib
+    it (the same file name in two folders), when it is the scene's reference key, which tells them apart."""
+    from reference.store import scene_key
     stems = [Path(p).stem for p in paths]
-    out = []
-    for p, stem in zip(paths, stems):
-        if stems.count(stem) == 1:
-            out.append(stem)
-        else:
-            rp = Path(p).resolve()
-            digest = hashlib.sha256(str(rp).encode()).hexdigest()[:8]
-            out.append(f"{rp.parent.name}-{stem}-{digest}")
-    return out
+    return [stem if stems.count(stem) == 1 else scene_key(p).replace("/", "-") for p, stem in zip(paths, stems)]
 
 
 def run_scene(path: Path, opts: Options, bar=None, page: str | None = None) -> dict:
@@ -249,7 +239,7 @@ def run_scene(path: Path, opts: Options, bar=None, page: str | None = None) -> d
         ref_m, note = ref, None
         try:
             if opts.tracer is not None and len(opts.tracer.seeds) > 1:
-                cand, stats, ref_m, entry["seeds"] = _several_seeds(opts.tracer, scene, mode, folder / "tracer" / mode,
+                cand, stats, ref_m, entry["seeds"] = several_seeds(opts.tracer, scene, mode, folder / "tracer" / mode,
                                                                     stored=ref)
             elif opts.tracer is not None:
                 cand, stats, ref_m = external_candidate(opts.tracer, scene, mode, folder / "tracer" / mode, stored=ref)
@@ -309,13 +299,16 @@ def run_scene(path: Path, opts: Options, bar=None, page: str | None = None) -> d
     return entry
 
 
-def _several_seeds(t, scene, mode: str, folder: Path, stored=None):
+def several_seeds(t, scene, mode: str, folder: Path, stored=None):
     """Each of the tracer's seeds gated; the candidate the report shows is the first that fails (or the
     first seed's when all pass), and the record lists every seed's verdict."""
     from reference import gate
     shown, record = None, []
     for seed in t.seeds:
-        cand, stats, ref = external_candidate(t, scene, mode, folder / f"seed{seed}", seed=seed, stored=stored)
+        try:
+            cand, stats, ref = external_candidate(t, scene, mode, folder / f"seed{seed}", seed=seed, stored=stored)
+        except external.TracerError as exc:
+            raise external.TracerError(f"seed {seed}: {exc}") from None
         v = gate.evaluate(scene, cand, ref, mode=mode)
         record.append({"seed": seed, "passed": v.passed, "worst": v.to_dict()["worst"] if not v.passed else None,
                        "seconds": stats["seconds"]})

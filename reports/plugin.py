@@ -106,33 +106,22 @@ class GateItem(pytest.Item):
         import scenes
         from reference import gate
         from reference.external import TracerError
-        from reports.build import external_candidate
+        from reports.build import external_candidate, several_seeds
         t = self.config._whitted_tracer
-        out = Path(self.config.getoption("--whitted-out"))
+        folder = Path(self.config.getoption("--whitted-out")) / self.scene_path.stem / t.label / t.mode
         scene = scenes.load(self.scene_path)
-        seeds = t.seeds
-        failed = []
-        for seed in seeds:
-            folder = out / self.name_for_files / t.label / t.mode / (f"seed{seed}" if len(seeds) > 1 else "")
-            try:
-                cand, _, ref = external_candidate(t, scene, t.mode, folder, seed=seed)
-            except TracerError as exc:
-                raise GateFailure(f"{scene.name} ({t.mode}{_seed(seed, seeds)}): {t.label}: {exc}") from None
-            v = gate.evaluate(scene, cand, ref, mode=t.mode)
-            if not v.passed:  # again with artifacts: the message then names the files
-                v = gate.evaluate(scene, cand, ref, mode=t.mode, artifacts_dir=folder)
-                failed.append((seed, v))
-        if failed:
-            seed, v = failed[0]
-            head = v.message()
-            if len(seeds) > 1:
-                head = (f"{len(failed)} of {len(seeds)} seeds fail (seeds {', '.join(str(s) for s, _ in failed)}); "
-                        f"the first, seed {seed}:\n" + head)
-            raise GateFailure(head)
-
-    @property
-    def name_for_files(self) -> str:
-        return self.scene_path.stem
+        seeds = None
+        try:
+            if len(t.seeds) > 1:  # every seed gated; the candidate is the first failing one
+                cand, _, ref, seeds = several_seeds(t, scene, t.mode, folder)
+            else:
+                cand, _, ref = external_candidate(t, scene, t.mode, folder, seed=t.seeds[0])
+        except TracerError as exc:
+            raise GateFailure(f"{scene.name} ({t.mode}): {t.label}: {exc}") from None
+        v = gate.evaluate(scene, cand, ref, mode=t.mode)
+        if not v.passed:  # again with artifacts: the message then names the files
+            v = gate.evaluate(scene, cand, ref, mode=t.mode, artifacts_dir=folder)
+            raise GateFailure(v.message() if seeds is None else f"{seeds['verdict']}:\n{v.message()}")
 
     def repr_failure(self, excinfo):
         if isinstance(excinfo.value, GateFailure):
@@ -141,10 +130,6 @@ class GateItem(pytest.Item):
 
     def reportinfo(self):
         return self.scene_path, None, f"whitted gate: {self.scene_path.stem}"
-
-
-def _seed(seed, seeds) -> str:
-    return f", seed {seed}" if len(seeds) > 1 else ""
 
 
 class GateCollector(pytest.Collector):

@@ -96,11 +96,20 @@ def write_json(scene: Scene, path: Path) -> None:
 
 
 def atomic_write(path: Path, text: str) -> None:
+    def write(tmp):
+        with open(tmp, "w") as f:
+            f.write(text)
+    atomic_file(path, write)
+
+
+def atomic_file(path: Path, write) -> None:
+    """Calls ``write(tmp)`` on a temporary file beside ``path`` and renames it into place: a reader never
+    sees half a file, and an error leaves the old one."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        write(tmp)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
