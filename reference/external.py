@@ -251,12 +251,16 @@ def read_image(path: Path, scene) -> np.ndarray:
     h, w = scene.camera.height, scene.camera.width
     if img.shape[:2] != (h, w):
         raise TracerError(f"{path.name} is {img.shape[1]} x {img.shape[0]} pixels; the scene is {w} x {h}")
-    nan, inf = int(np.isnan(img).any(-1).sum()), int(np.isinf(img).any(-1).sum())
-    if nan or inf:
-        raise TracerError(f"{path.name} has {nan} NaN and {inf} infinite pixels")
-    if (img < 0).any():
-        raise TracerError(f"{path.name} has {int((img < 0).any(-1).sum())} pixels of negative radiance")
+    _finite_and_not_negative(img, path.name, "pixels of negative radiance")
     return img
+
+
+def _finite_and_not_negative(a: np.ndarray, who: str, negative: str) -> None:
+    nan, inf = int(np.isnan(a).any(-1).sum()), int(np.isinf(a).any(-1).sum())
+    if nan or inf:
+        raise TracerError(f"{who} has {nan} NaN and {inf} infinite pixels")
+    if (a < 0).any():
+        raise TracerError(f"{who} has {int((a < 0).any(-1).sum())} {negative}")
 
 
 def check_header(path: Path, scene) -> None:
@@ -325,9 +329,5 @@ def _layer(path: Path, names: set, layer: str, as_layer: str, as_values: str, ne
         a = read_exr(path, layer)
     except ImageError as exc:
         raise TracerError(str(exc).replace(str(path), path.name)) from None
-    nan, inf = int(np.isnan(a).any(-1).sum()), int(np.isinf(a).any(-1).sum())
-    if nan or inf:
-        raise TracerError(f"{path.name}: {as_values} has {nan} NaN and {inf} infinite pixels")
-    if (a < 0).any():
-        raise TracerError(f"{path.name}: {as_values} has {int((a < 0).any(-1).sum())} {negative}")
+    _finite_and_not_negative(a, f"{path.name}: {as_values}", negative)
     return a
