@@ -98,6 +98,13 @@ def leave(p, side, d):
     return stored(p + (d if OPT.along == "ray" else side) * offset(p))
 
 
+def cross(a, b):
+    """np.cross of the last axis, the same products and differences without its axis shuffling."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
 def dot(a, b):
     return np.einsum("ij,ij->i", a, b)
 
@@ -178,10 +185,12 @@ class MeshBVH:
 
     def _visit(self, node, rays, o, d, inv, t_best, tri):
         lo, hi, left, right, idx = self.nodes[node]
-        t0 = (lo - o[rays]) * inv[rays]
-        t1 = (hi - o[rays]) * inv[rays]
-        near = np.minimum(t0, t1).max(1)
-        far = np.maximum(t0, t1).min(1)
+        ro, ri = o[rays], inv[rays]
+        t0 = (lo - ro) * ri
+        t1 = (hi - ro) * ri
+        a, b = np.minimum(t0, t1), np.maximum(t0, t1)
+        near = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+        far = np.minimum(np.minimum(b[:, 0], b[:, 1]), b[:, 2])
         rays = rays[(near <= far) & (far > 0) & (near < t_best[rays])]
         if len(rays) == 0:
             return
@@ -194,13 +203,13 @@ class MeshBVH:
         if "mesh_holes" in FAULT:  # the last triangle of every leaf is skipped
             idx = idx[:-1]
         e1, e2, v0 = self.e1[idx][None], self.e2[idx][None], self.v0[idx][None]
-        pv = np.cross(rd, e2)
+        pv = cross(rd, e2)
         det = np.einsum("rtk,rtk->rt", e1, pv)
         with np.errstate(divide="ignore", invalid="ignore"):
             inv_det = 1.0 / det
             tv = ro - v0
             u = np.einsum("rtk,rtk->rt", tv, pv) * inv_det
-            qv = np.cross(tv, e1)
+            qv = cross(tv, e1)
             w = np.einsum("rtk,rtk->rt", rd, qv) * inv_det
             t = np.einsum("rtk,rtk->rt", e2, qv) * inv_det
         ok = (det > 0 if "triangle_culled" in FAULT else det != 0) & (u >= 0) & (w >= 0) & (u + w <= 1) & (t > 0)

@@ -101,22 +101,33 @@ def _choose() -> Choice:
 
 
 def mitsuba():
-    """The ``mitsuba`` module with the chosen variant set."""
+    """The ``mitsuba`` module with the chosen variant set (inside ``scalar()``, on its thread: scalar_rgb)."""
     choose()
     import mitsuba as mi
+    if _scalar_depth or mi.variant() != _chosen.variant:
+        with _lock:  # another thread's scalar() block ends first
+            if not _scalar_depth and mi.variant() != _chosen.variant:
+                mi.set_variant(_chosen.variant)
     return mi
+
+
+_scalar_depth = 0
 
 
 @contextlib.contextmanager
 def scalar():
-    """Mitsuba switched to ``scalar_rgb`` for the duration (the ray-tree recorder walks one ray at a time),
-    then back to the chosen variant. Objects made inside belong to scalar_rgb and must not leave."""
+    """Mitsuba switched to ``scalar_rgb`` for the duration (the ray-tree recorder walks one ray at a time).
+    Objects made inside belong to scalar_rgb and must not leave. The chosen variant comes back when
+    ``mitsuba()`` is next called, not on leaving: switching back reloads Mitsuba's Python modules (0.3 s
+    each time), and a gate that explains many scenes would pay it twice a scene."""
+    global _scalar_depth
     choose()
     import mitsuba as mi
     with _lock:
-        previous = mi.variant()
-        mi.set_variant("scalar_rgb")
+        _scalar_depth += 1
         try:
+            if mi.variant() != "scalar_rgb":
+                mi.set_variant("scalar_rgb")
             yield mi
         finally:
-            mi.set_variant(previous)
+            _scalar_depth -= 1

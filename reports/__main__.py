@@ -33,6 +33,7 @@ def main(argv=None, prog: str = "python -m reports") -> int:
     if argv[:1] == ["explain"]:  # python -m reports explain SCENE X Y (reports/explain.py)
         from . import explain
         return explain.main(argv[1:], prog=f"{prog} explain")
+    from .quick import SPPS
     explain_prog = "whitted explain" if prog.startswith("whitted") else f"{prog} explain"
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0],
                                  epilog=EPILOG.replace("{explain}", explain_prog),
@@ -50,6 +51,9 @@ def main(argv=None, prog: str = "python -m reports") -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--no-sweeps", action="store_true",
                     help="skip the quick speed-accuracy sweep and the stability sweeps (the gate only)")
+    ap.add_argument("--sweep-spps", default=",".join(map(str, SPPS)), metavar="SPPS",
+                    help="the quick sweep's spp, comma-separated (default: %(default)s; `make bench` is the "
+                         "thorough sweep)")
     g = ap.add_argument_group("another tracer")
     g.add_argument("--tracer-cmd", help='gate this command instead of the built-in tracer, e.g. '
                    '"prog {scene_json} {out} --spp {spp}": run through /bin/sh with the placeholders already '
@@ -95,6 +99,15 @@ def main(argv=None, prog: str = "python -m reports") -> int:
         print(f"--path-spp: from 0 to 65536 (got {path_spp})", file=sys.stderr)
         return 2
 
+    try:
+        sweep_spps = tuple(sorted({int(x) for x in args.sweep_spps.split(",")}))
+        if not sweep_spps or not all(1 <= x <= 4096 for x in sweep_spps):
+            raise ValueError
+    except ValueError:
+        print(f"--sweep-spps {args.sweep_spps}: whole numbers from 1 to 4096, comma-separated, e.g. 1,4,16",
+              file=sys.stderr)
+        return 2
+
     paths = [Path(p) for p in args.scenes] or scenes.canonical()
     missing = [p for p in paths if not p.is_file()]
     if missing:
@@ -108,7 +121,7 @@ def main(argv=None, prog: str = "python -m reports") -> int:
         with build.staged(out, force=args.force) as stage:
             results = build.run(paths, build.Options(out=stage, update_references=args.update_references,
                                                      path_spp=path_spp, threads=args.threads, tracer=tracer,
-                                                     sweeps=not args.no_sweeps))
+                                                     sweeps=not args.no_sweeps, sweep_spps=sweep_spps))
             html.write(results, stage)
     except build.ReportError as exc:
         print(exc, file=sys.stderr)

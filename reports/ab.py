@@ -171,21 +171,23 @@ def write_scene_file(scene, path: Path) -> None:
             fh.write(a.tobytes())
 
 
-def build_single_process(old_src: Path, new_src: Path, out: Path) -> tuple[Path | None, str]:
+def build_single_process(old_src: Path, new_src: Path, out: Path, optimise: str = "-O3") -> tuple[Path | None, str]:
     """Links the core of old_src (side A) and of new_src (side B) into one A/B program at out/ab;
-    (None, why) on failure. The eight compilations run side by side."""
+    (None, why) on failure. The eight compilations run side by side. ``optimise``: the bench's -O3 (timings
+    mean nothing at another level; the tests build at -O0, a tenth of the time, to check the program)."""
     import shutil
     cxx = shutil.which("g++") or shutil.which("c++")
     if cxx is None:
         return None, "no C++ compiler"
     anchors = ROOT / "reports" / "anchors"
+    flags = [optimise if f == "-O3" else f for f in CORE_FLAGS]
     jobs = []
     for side, src in (("A", old_src), ("B", new_src)):
         d = out / side
         d.mkdir(parents=True, exist_ok=True)
         for cpp in [src / f for f in CORE_SOURCES] + [anchors / "ab_side.cpp"]:
             obj = d / cpp.with_suffix(".o").name
-            cmd = [cxx, *CORE_FLAGS, f"-Dwt=wt{side}", f"-DAB_SIDE={side}", f"-I{src}", "-c", str(cpp), "-o", str(obj)]
+            cmd = [cxx, *flags, f"-Dwt=wt{side}", f"-DAB_SIDE={side}", f"-I{src}", "-c", str(cpp), "-o", str(obj)]
             jobs.append((side, cpp, obj, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                                           text=True)))
     failed = ""
@@ -196,7 +198,7 @@ def build_single_process(old_src: Path, new_src: Path, out: Path) -> tuple[Path 
     if failed:
         return None, failed
     exe = out / "ab"
-    r = subprocess.run([cxx, *CORE_FLAGS, str(anchors / "ab_main.cpp"), *(str(j[2]) for j in jobs), "-o", str(exe)],
+    r = subprocess.run([cxx, *flags, str(anchors / "ab_main.cpp"), *(str(j[2]) for j in jobs), "-o", str(exe)],
                        capture_output=True, text=True, timeout=900)
     if r.returncode != 0:
         return None, f"linking failed: {r.stderr.strip()[-300:]}"

@@ -127,6 +127,7 @@ class Options:
     candidate_fn: object = None  # (scene, mode) -> gate.Candidate; the built-in tracer when None
     tracer: object = None  # a reference.external.Tracer: gate that program instead of the built-in tracer
     sweeps: bool = True  # the quick speed-accuracy sweep and the stability sweeps (built-in tracer only)
+    sweep_spps: tuple = quick.SPPS  # the quick sweep's spp
     # With candidate_fn: the faults it planted in the built-in tracer, per scene, so that the report's ray
     # trees trace the same tracer (None: no trees for a candidate_fn's failures).
     faults_for: object = None
@@ -443,9 +444,9 @@ def run(paths: list[Path], opts: Options) -> dict:
     if thorough is not None:
         results["speed"] = {"source": "make bench", "generated": thorough.get("generated"), "data": thorough}
     elif opts.sweeps and opts.tracer is None and ok:
-        with _phase(f"quick speed-accuracy sweep: {len(ok)} scenes x {len(quick.SPPS)} spp x 2 renderers", phases):
+        with _phase(f"quick speed-accuracy sweep: {len(ok)} scenes x {len(opts.sweep_spps)} spp x 2 renderers", phases):
             qbar = tqdm(total=len(ok), desc="sweep", unit="scene", disable=None, file=sys.stderr)
-            data = quick.sweep(ok, progress=lambda i, n, name: (qbar.update(1), qbar.set_postfix_str(name)))
+            data = quick.sweep(ok, spps=opts.sweep_spps, progress=lambda i, n, name: (qbar.update(1), qbar.set_postfix_str(name)))
             qbar.close()
         data["generated"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
         results["speed"] = {"source": "quick", "generated": data["generated"], "data": data}

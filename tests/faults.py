@@ -119,6 +119,10 @@ FAULTS = [
 ]
 SETS = (0, 42, 62, 76)  # where each set begins: the first, the second, the third, the fourth
 HELD_BACK = {f[0] for f in FAULTS[SETS[-1]:]}
+# The table's route in `make test` (tests/test_diagnosis.py): the core in both modes and the example in exact
+# mode, one fault held back. (The example's statistical route: a minute of NumPy at 16 spp over ten scenes,
+# run by test_external.py's worked example and single-scene faults; its faults in the table are test-all's.)
+SAMPLE = {"core-fresnel_cos_i", "core-half_stratum", "ex-mirror_reflectance_half"}
 
 
 def command(where: str, fault: str) -> str:

@@ -15,25 +15,28 @@ def run(*args, timeout=600):
     return subprocess.run([sys.executable, *map(str, args)], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_main_job_prints_a_summary_and_exits_by_verdict(tmp_path):
     out = tmp_path / "report"
     r = run("-m", "reports", "scenes/canonical/hard_shadow.toml", "scenes/canonical/mirror_sphere.toml",
-            "--out", out, "--path-spp", "0")
+            "--out", out, "--path-spp", "0", "--no-sweeps")  # the sweeps: test_report's fresh main job
     assert r.returncode == 0, r.stdout + r.stderr
     assert "2 of 2 scenes pass" in r.stdout and f"report: {out / 'index.html'}" in r.stdout
     assert (out / "index.html").exists() and json.loads((out / "results.json").read_text())["summary"]["passed"] == 2
 
 
+@pytest.mark.slow
 def test_main_job_with_a_broken_scene_fails_with_its_message(tmp_path):
     bad = tmp_path / "broken.toml"
     bad.write_text((ROOT / "scenes/canonical/hard_shadow.toml").read_text().replace("radius = 0.6", "radius = -0.6"))
-    r = run("-m", "reports", bad, "--out", tmp_path / "report", "--path-spp", "0")
+    r = run("-m", "reports", bad, "--out", tmp_path / "report", "--path-spp", "0", "--no-sweeps")
     assert r.returncode == 1
     assert "shapes[1].radius" in r.stdout and "Traceback" not in r.stdout + r.stderr
     r = run("-m", "reports", tmp_path / "missing.toml", "--out", tmp_path / "report2")
     assert r.returncode == 2 and "does not exist" in r.stderr
 
 
+@pytest.mark.slow
 def test_benchmark_runs_and_records_its_targets(tmp_path):
     out = tmp_path / "bench.json"
     r = run("-m", "reports.bench", "scenes/canonical/hard_shadow.toml", "--repeats", "1", "--size", "64", "--spps", "1,4",
@@ -85,7 +88,7 @@ def test_single_process_ab_links_two_cores_and_tells_their_images_apart(tmp_path
     text = geo.read_text()
     assert "kRelativeOffset = 1e-11;" in text
     geo.write_text(text.replace("kRelativeOffset = 1e-11;", "kRelativeOffset = 1e-3;"))
-    exe, why = build_single_process(ROOT / "tracer" / "src", other, tmp_path / "ab")
+    exe, why = build_single_process(ROOT / "tracer" / "src", other, tmp_path / "ab", optimise="-O0")
     assert exe is not None, why
     scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
     write_scene_file(scene, tmp_path / "hard_shadow.scene")
@@ -102,11 +105,12 @@ def test_single_process_ab_links_two_cores_and_tells_their_images_apart(tmp_path
     for name in ("missing", "noise", "short", "bad_id"):
         with pytest.raises(RuntimeError, match="cannot read"):
             run_single_process(exe, tmp_path / f"{name}.scene", 1, 1, 3)
-    same, why = build_single_process(ROOT / "tracer" / "src", ROOT / "tracer" / "src", tmp_path / "ab-same")
+    same, why = build_single_process(ROOT / "tracer" / "src", ROOT / "tracer" / "src", tmp_path / "ab-same", optimise="-O0")
     assert same is not None, why
     assert run_single_process(same, tmp_path / "hard_shadow.scene", 1, 2, 3)["same_image"] is True
 
 
+@pytest.mark.slow
 def test_stability_sweeps_run_and_mark_failures(tmp_path):
     out = tmp_path / "stability.json"
     r = run("-m", "reports.stability", "--out", out)

@@ -62,12 +62,8 @@ def test_the_shift_estimate_finds_a_half_pixel_and_a_zoom():
     assert abs(abs(zoom["scale"]) - 0.004) < 0.001
 
 
-@pytest.mark.slow
-def test_every_planted_fault_is_diagnosed_as_its_step(tmp_path):
-    """tests/faults.py's table through the documented route: each fault named as the step it breaks; those
-    the gate cannot see (UNSEEN) pass every scene, those named wrongly today (MISNAMED) still get that step."""
+def _misdiagnosed(rows):
     import faults
-    rows = faults.table(tmp_path, env={"WHITTED_CACHE": str(tmp_path / "cache")})
     problems = []
     for r in rows:
         if r["name"] in faults.UNSEEN:
@@ -78,9 +74,34 @@ def test_every_planted_fault_is_diagnosed_as_its_step(tmp_path):
             ok = r["got"] == r["want"] and r["failing"]
         if not ok:
             problems.append((r["name"], r["want"], r["got"], r["headline"]))
-    assert not problems, problems
+    return problems
 
 
+@pytest.mark.exhaustive
+def test_every_planted_fault_is_diagnosed_as_its_step(tmp_path):
+    """tests/faults.py's table through the documented route: each fault named as the step it breaks; those
+    the gate cannot see (UNSEEN) pass every scene, those named wrongly today (MISNAMED) still get that step."""
+    import faults
+    rows = faults.table(tmp_path, env={"WHITTED_CACHE": str(tmp_path / "cache")})
+    assert len(rows) == len(faults.FAULTS)
+    assert not _misdiagnosed(rows), _misdiagnosed(rows)
+
+
+@pytest.mark.slow
+def test_a_sample_of_the_planted_faults_is_diagnosed_as_its_step(tmp_path):
+    """The table's route in `make test`: faults.SAMPLE (the core in both modes, the example in exact mode,
+    one of them held back) gated over every canonical scene, each named as its step. The whole table is
+    `make test-all`'s."""
+    import faults
+    assert {(f[1], f[3]) for f in faults.FAULTS if f[0] in faults.SAMPLE} == {
+        ("core", "exact"), ("core", "statistical"), ("example", "exact")}
+    assert faults.SAMPLE & faults.HELD_BACK
+    rows = faults.table(tmp_path, only=faults.SAMPLE, env={"WHITTED_CACHE": str(tmp_path / "cache")})
+    assert len(rows) == len(faults.SAMPLE)
+    assert not _misdiagnosed(rows), _misdiagnosed(rows)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("pattern", ["centers", "jittered"])
 def test_shadow_rays_past_the_light_are_the_shadow_step_and_leave_the_background_alone(pattern, tmp_path):
     """The worked example with shadow rays not limited to the light's distance fails only cornell_box (the

@@ -221,6 +221,7 @@ def run(*args):
                           text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_explain_command_prints_both_trees_and_the_first_divergence():
     r = run("scenes/canonical/glass_sphere.toml", "128", "96", "--fault", "snell_inverted", "--sample", "0")
     assert r.returncode == 0, r.stderr

@@ -72,14 +72,31 @@ VARIANTS = {
 VARIANT_OPEN: set[tuple[str, str]] = set()
 
 
-@pytest.mark.slow
+@pytest.mark.exhaustive
 @pytest.mark.parametrize("pattern", ["centers", "jittered"])
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_every_legitimate_choice_passes_every_canonical_scene(variant, pattern, tmp_path, request):
     if (variant, pattern) in VARIANT_OPEN:
         request.applymarker(pytest.mark.xfail(strict=True, reason="an open false alarm (VARIANT_OPEN)"))
-    r, results = main_job(tmp_path, f"{NUMPY} {VARIANTS[variant]}", "--pattern", pattern, "--label", variant,
-                          "--no-sweeps")
+    _passes_every_scene(tmp_path, VARIANTS[variant], pattern, variant)
+
+
+# `make test`'s sample of the table: a tracer may make several of the choices at once. Together the two
+# make every choice but tmin-relative (whose t_min along the ray contradicts offset-1e-5's along the normal).
+COMBINED = {
+    "centers": ("no-cutoff", "tmin-1e-3", "float32", "ties-last", "tir-strict"),
+    "jittered": ("offset-1e-5", "shadow-short", "no-cutoff", "float32", "ties-last"),
+}
+
+
+@pytest.mark.parametrize("pattern", [pytest.param("centers", marks=pytest.mark.slow),
+                                     pytest.param("jittered", marks=pytest.mark.exhaustive)])  # a minute of NumPy
+def test_legitimate_choices_made_together_pass_every_canonical_scene(pattern, tmp_path):
+    _passes_every_scene(tmp_path, " ".join(VARIANTS[v] for v in COMBINED[pattern]), pattern, "choices")
+
+
+def _passes_every_scene(tmp_path, options, pattern, label):
+    r, results = main_job(tmp_path, f"{NUMPY} {options}", "--pattern", pattern, "--label", label, "--no-sweeps")
     failing = [(s["name"], s.get("headline")) for s in results["scenes"] if not s["passed"]]
     assert r.returncode == 0 and not failing, failing or r.stderr[-2000:]
 
@@ -99,6 +116,7 @@ NUMPY_FAULTS = [
 
 @pytest.mark.parametrize("fault,scene_name,mode,region,components", NUMPY_FAULTS,
                          ids=[f"{f[0]}-{f[2]}" for f in NUMPY_FAULTS])
+@pytest.mark.slow
 def test_planted_faults_in_the_numpy_example_fail_in_the_right_region(fault, scene_name, mode, region, components,
                                                                        tmp_path):
     pattern = "centers" if mode == "exact" else "jittered"
@@ -119,6 +137,7 @@ def test_planted_faults_in_the_numpy_example_fail_in_the_right_region(fault, sce
     assert "The reference&#39;s ray tree alone" in page or "The reference's ray tree alone" in page
 
 
+@pytest.mark.slow
 def test_the_builtin_tracer_gets_the_same_verdicts_through_the_external_route(tmp_path):
     """python -m tracer render as an external program: same verdicts and counts as in-process."""
     import tracer
@@ -164,14 +183,16 @@ def test_the_pytest_plugin_gates_a_program_in_its_mode_and_fails_a_wrong_one():
 
 @pytest.mark.slow
 def test_the_gate_runs_under_xdist_without_races(tmp_path):
-    """Many workers, one reference cache and one out/: entries are renamed into place whole."""
+    """Many workers, one reference cache and one out/: entries are renamed into place whole. Four of the
+    quicker scenes at 9 spp, whose exact references the workers make at once."""
     env = {**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")}
-    r = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "2",
-                        "--whitted-tracer-cmd", NUMPY, "--whitted-pattern", "centers", "--whitted-spp", "16"],
+    some = "hard_shadow or two_lights or mirror_sphere or directional_sun"
+    r = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "2", "-k", some,
+                        "--whitted-tracer-cmd", NUMPY, "--whitted-pattern", "centers", "--whitted-spp", "9"],
                        cwd=ROOT, capture_output=True, text=True, timeout=1800, env=env)
-    assert r.returncode == 0 and "10 passed" in r.stdout, r.stdout[-3000:]
+    assert r.returncode == 0 and "4 passed" in r.stdout, r.stdout[-3000:]
     entries = list((tmp_path / "cache").glob("canonical/*/*"))
-    assert len(entries) == 10 and not list((tmp_path / "cache").glob("canonical/*/.tmp-*"))
+    assert len(entries) == 4 and not list((tmp_path / "cache").glob("canonical/*/.tmp-*"))
 
 
 # mode of bad_tracer.py, what the one-line message must say
@@ -189,6 +210,7 @@ BAD_OUTPUTS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode,message", BAD_OUTPUTS, ids=[b[0] for b in BAD_OUTPUTS])
 def test_each_bad_output_is_one_clear_line(mode, message, tmp_path):
     scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
@@ -198,6 +220,7 @@ def test_each_bad_output_is_one_clear_line(mode, message, tmp_path):
     assert message in str(info.value) and "\n" not in str(info.value)
 
 
+@pytest.mark.slow
 def test_a_missing_command_and_a_timeout(tmp_path):
     scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
     with pytest.raises(external.TracerError, match="command not found"):
@@ -207,6 +230,7 @@ def test_a_missing_command_and_a_timeout(tmp_path):
         t.render(scene, tmp_path, spp=4)
 
 
+@pytest.mark.slow
 def test_an_srgb_encoded_image_is_named_as_such(tmp_path):
     scene = scenes.load(ROOT / "scenes/canonical/directional_sun.toml")
     t = external.Tracer(BAD.replace("{mode}", "srgb"), pattern="centers")
@@ -218,6 +242,7 @@ def test_an_srgb_encoded_image_is_named_as_such(tmp_path):
     assert not evidence.encoding(ref.exact * 1.01, ref.exact)["srgb"]
 
 
+@pytest.mark.slow
 def test_bad_tracers_fail_their_scenes_and_the_report_is_still_written(tmp_path):
     scene_files = [ROOT / "scenes/canonical/hard_shadow.toml", ROOT / "scenes/canonical/two_lights.toml"]
     for mode, message in BAD_OUTPUTS[:3] + BAD_OUTPUTS[4:5]:
@@ -244,6 +269,8 @@ def test_bad_tracers_fail_their_scenes_and_the_report_is_still_written(tmp_path)
     (["--tracer-cmd", "prog {scene} {out}", "--pattern", "halton"], "invalid choice"),
     (["--tracer-cmd", "prog {scene} {out}", "--tracer-timeout", "-1"], "--tracer-timeout: seconds, more than 0"),
     (["--tracer-cmd", "prog {scene} {out}", "--spp", "0"], "--spp: must be from 1"),
+    (["--sweep-spps", "1,x"], "--sweep-spps 1,x: whole numbers from 1 to 4096"),
+    (["--sweep-spps", "0,4"], "--sweep-spps 0,4: whole numbers"),
 ])
 def test_usage_errors_exit_2_with_one_line(args, message, tmp_path):
     r = subprocess.run([PY, "-m", "reports", "--out", str(tmp_path / "r"), *args], cwd=ROOT, capture_output=True,
@@ -251,6 +278,7 @@ def test_usage_errors_exit_2_with_one_line(args, message, tmp_path):
     assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 def test_an_undeclared_pattern_is_assumed_and_said(tmp_path):
     r, results = main_job(tmp_path, BUILTIN.replace("--pattern {pattern}", "--pattern centers"),
                           scenes_=[ROOT / "scenes/canonical/hard_shadow.toml"])
@@ -260,6 +288,7 @@ def test_an_undeclared_pattern_is_assumed_and_said(tmp_path):
     assert "not declared" in r.stdout
 
 
+@pytest.mark.slow
 def test_exact_references_at_other_spp_are_made_once_and_cached(tmp_path, monkeypatch):
     monkeypatch.setenv("WHITTED_CACHE", str(tmp_path))
     scene = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
@@ -283,6 +312,7 @@ def test_exact_references_at_other_spp_are_made_once_and_cached(tmp_path, monkey
     assert v.passed and v.reference["spp"] == 9, v.message()
 
 
+@pytest.mark.slow
 def test_an_unwritable_junit_file_is_a_setup_error(tmp_path):
     r, results = main_job(tmp_path, BUILTIN, "--pattern", "centers", "--junit-xml", "/proc/nowhere/j.xml",
                           scenes_=[ROOT / "scenes/canonical/hard_shadow.toml"])

@@ -44,6 +44,7 @@ def marker_sleep(seconds: int) -> tuple[str, str]:
     return m, f"sh -c 'sleep {seconds}' {m}"
 
 
+@pytest.mark.slow
 def test_a_child_that_keeps_the_pipes_open_does_not_hold_the_run(tmp_path):
     """The tracer exits 0 with a good image and leaves a background child holding its stdout and stderr:
     judged when it exits, not when the pipes close, and the child is gone after the scene."""
@@ -57,6 +58,7 @@ def test_a_child_that_keeps_the_pipes_open_does_not_hold_the_run(tmp_path):
     assert not alive(m), "the background child outlived its scene"
 
 
+@pytest.mark.slow
 def test_the_timeout_bounds_the_scene_even_when_a_child_leaves_the_group(tmp_path):
     """setsid puts a child in a session of its own, out of reach of the group kill: the scene still ends
     within the timeout (plus a second), as a timeout, and nothing is left running."""
@@ -72,6 +74,7 @@ def test_the_timeout_bounds_the_scene_even_when_a_child_leaves_the_group(tmp_pat
     assert not alive(m)
 
 
+@pytest.mark.slow
 def test_a_detached_child_is_killed_when_its_scene_ends(tmp_path):
     m, sleeper = marker_sleep(77)
     r, _ = main_job(tmp_path, f"({sleeper} >/dev/null 2>&1 </dev/null &); {BUILTIN}", "--pattern", "centers",
@@ -97,6 +100,7 @@ def test_ctrl_c_stops_the_tracer_too(tmp_path):
     assert not alive(m), "the tracer outlived Ctrl-C"
 
 
+@pytest.mark.slow
 def test_megabytes_of_output_are_not_kept(tmp_path):
     """200 MB on stdout and 200 MB on stderr: the run's memory does not grow with them, and the error line
     holds only the tail."""
@@ -144,6 +148,7 @@ def test_an_exr_that_declares_a_huge_size_is_refused_from_its_header(w, h, tmp_p
     assert time.monotonic() - t0 < 60
 
 
+@pytest.mark.slow
 def test_layers_the_gate_cannot_read_are_one_line_each(tmp_path):
     """A subsampled component layer, UINT radiance, a second part: each refused by name, the report whole."""
     import numpy as np
@@ -201,6 +206,7 @@ def test_a_timeout_that_bounds_nothing_is_refused(value, tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr and "--tracer-timeout" in r.stderr, r.stderr[-1500:]
 
 
+@pytest.mark.slow
 def test_two_scenes_of_one_file_name_keep_their_own_reference_and_page(tmp_path):
     """The same file name in two folders: two references (keyed by the full path), two pages, two rows."""
     from reference import store
@@ -235,6 +241,7 @@ def report_with(tmp_path, out, *args):
                           text=True, timeout=600, env={**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")})
 
 
+@pytest.mark.slow
 def test_an_out_that_cannot_be_a_report_folder_is_one_line_and_exit_2(tmp_path):
     (tmp_path / "file").write_text("mine")
     (tmp_path / "target").mkdir()
@@ -263,6 +270,7 @@ def test_an_out_that_cannot_be_a_report_folder_is_one_line_and_exit_2(tmp_path):
     assert r.returncode == 0 and (tmp_path / "thesis" / "index.html").is_file(), r.stderr[-1500:]
 
 
+@pytest.mark.slow
 def test_the_old_report_stays_whole_until_the_new_one_is_complete(tmp_path):
     """A run interrupted by Ctrl-C, or killed outright, leaves the earlier report as it was; the next run
     sweeps what the killed one left beside it."""
@@ -311,6 +319,7 @@ def test_the_plugin_refuses_a_tracer_label_that_is_a_path(label, tmp_path):
     assert victim.read_bytes() == b"keep"
 
 
+@pytest.mark.slow
 def test_a_damaged_cache_entry_is_remade_and_never_fails_a_correct_tracer(tmp_path):
     """Entries carry sha256s and are checked on use: a wrong value, a half-size image, a file for a
     folder, a malformed meta.json are each remade once; a killed run's temporary folder is swept; the

@@ -343,6 +343,7 @@ def test_kill_9_during_an_update_leaves_a_whole_reference(tmp_path):
     assert {f.name for f in (dst / "stress/scale_1").iterdir()} == named  # nothing left over
 
 
+@pytest.mark.slow
 def test_damaged_references_fail_alone_and_the_report_is_still_written(tmp_path):
     dst = copy_store(tmp_path, "canonical/hard_shadow", "canonical/two_lights", "canonical/directional_sun")
     # a truncated exact image whose record matches it

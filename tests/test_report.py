@@ -198,8 +198,10 @@ def test_a_fresh_main_job_shows_speed_accuracy_stability_and_the_gate(tmp_path):
     import subprocess
     import sys
     out = tmp_path / "report"
-    r = subprocess.run([sys.executable, "-m", "reports", "--out", str(out)], cwd=ROOT, capture_output=True,
-                       text=True, timeout=900)
+    # the main job as `make report` runs it, lighter: the quick sweep at 1 and 4 spp (not 1 to 64) and the
+    # path-traced comparison at 4 spp (not 64). The same phases and pages in about a third of the time.
+    r = subprocess.run([sys.executable, "-m", "reports", "--out", str(out), "--sweep-spps", "1,4", "--path-spp", "4"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert re.search(r"phases: gate [\d.]+ s, quick speed-accuracy sweep [\d.]+ s, stability sweeps", r.stdout)
     for phase in ("== gate", "== quick speed-accuracy sweep", "== stability sweeps"):
@@ -215,7 +217,7 @@ def test_a_fresh_main_job_shows_speed_accuracy_stability_and_the_gate(tmp_path):
         assert "quick" in src or "make bench" in src
         speed = page.locator("h2#speed ~ div.charts svg")
         assert speed.count() >= 11  # the summary and one chart per scene
-        assert page.locator("h2#speed ~ div.charts svg").first.locator("circle").count() >= 8
+        assert page.locator("h2#speed ~ div.charts svg").first.locator("circle").count() >= 4  # 2 spp x 2 renderers
         stab = page.locator("h2#stability ~ div.charts svg")
         assert stab.count() >= 5 and all(stab.nth(i).locator("circle").count() > 0 for i in range(stab.count()))
         assert re.search("Made by this run|make stability", page.inner_text("#stability-source"))

@@ -65,6 +65,7 @@ def test_export_writes_json_and_the_mitsuba_scene_in_one_command(tmp_path):
     assert r.returncode == 2 and "exists; pass --force" in r.stderr
 
 
+@pytest.mark.slow
 def test_each_seed_is_gated_and_the_verdict_covers_them_all(tmp_path):
     """A jittered tracer that is wrong for seed 1 only: the scene fails, and the record says which seed."""
     wrong_for_1 = (f"if [ {{seed}} = 1 ]; then {PY} {ROOT}/tests/tracers/scaled.py 1.3 render {{scene}} -o {{out}} "
@@ -83,6 +84,7 @@ def test_each_seed_is_gated_and_the_verdict_covers_them_all(tmp_path):
     assert results["suite_seconds"]["suite"] > 0 and "of which the tracer" in r.stdout
 
 
+@pytest.mark.slow
 def test_the_variance_layer_is_read_and_used_by_the_welch_test(tmp_path):
     import numpy as np
     import scenes

@@ -317,7 +317,9 @@ def test_depth_limit_returns_black_and_aovs_and_stats():
 
 
 def test_variance_is_the_variance_of_the_pixel_mean():
-    s = scenes.load(ROOT / "scenes/canonical/glass_sphere.toml")
+    import dataclasses
+    s = scenes.load(ROOT / "scenes/canonical/glass_sphere.toml")  # at half size: a quarter of the time
+    s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=s.camera.width // 2, height=s.camera.height // 2))
     means = np.stack([tracer.render(s, spp=16, pattern="jittered", seed=k).image for k in range(40)])
     r = tracer.render(s, spp=16, pattern="jittered", seed=99)
     noisy = r.variance.max(-1) > 1e-5

@@ -18,8 +18,10 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 def test_a_wheel_in_a_fresh_venv_gates_a_tracer_from_an_empty_folder(tmp_path):
     wheels = tmp_path / "wheels"
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(ROOT)],
-                       capture_output=True, text=True, timeout=1200)
+    # Without build isolation the wheel reuses the install's CMake build (build/{wheel_tag}): a few seconds,
+    # not a second compile of the core. The wheel's contents are the same either way.
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
+                        str(wheels), str(ROOT)], capture_output=True, text=True, timeout=1200)
     assert r.returncode == 0, r.stderr[-3000:]
     wheel = next(wheels.glob("whitted_suite-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
@@ -30,10 +32,12 @@ def test_a_wheel_in_a_fresh_venv_gates_a_tracer_from_an_empty_folder(tmp_path):
                    "reference/gate.toml", "reports/templates/index.html.j2", *stored):
         assert needed in names, needed
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    # A venv of its own, filled by this environment's pip (--python): the wheel and every dependency it
+    # declares, from the index or pip's cache. No bytecode is compiled, which halves the install's time.
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=300)
     py = venv / "bin" / "python"
-    r = subprocess.run([str(py), "-m", "pip", "install", "-q", f"{wheel}[reference,report]", "pytest"],
-                       capture_output=True, text=True, timeout=1800)
+    r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-compile",
+                        f"{wheel}[reference,report]", "pytest"], capture_output=True, text=True, timeout=1800)
     assert r.returncode == 0, r.stderr[-3000:]
     work = tmp_path / "elsewhere"
     work.mkdir()

@@ -35,6 +35,10 @@ struct TileRenderer : TileTracer<kRecord> {
         unsigned used = 0;  // the components any of the pixel's samples has (bit q)
     };
     std::vector<PixelSums> sums;
+    // The render's cancel flag, looked at before each pixel (whole packets) or packet: at high spp one
+    // tile is seconds of work, and Ctrl-C must not wait for it. What a stopped tile wrote is never used.
+    const std::atomic<bool>* stop = nullptr;
+    bool stopped() const { return stop && stop->load(std::memory_order_relaxed); }
     std::vector<uint64_t> keys;  // per pixel of the tile: its generator's seed
     std::vector<int> order;      // the tile's pixels in the order their samples are traced
     std::vector<double> strata_x, strata_y;  // per sample index: its stratum's corner (or centre)
@@ -120,6 +124,7 @@ struct TileRenderer : TileTracer<kRecord> {
                 cell_made.assign(ncells, 0);
             }
             for (int j = 0; j < npix; ++j) {
+                if (stopped()) return;
                 const double x = x0 + j % tw, y = y0 + j / tw;
                 if (lists) {
                     const int cx = (j % tw) / kCell, cy = (j / tw) / kCell, ci = cy * cw + cx;
@@ -234,6 +239,7 @@ struct TileRenderer : TileTracer<kRecord> {
         alignas(64) uint64_t z[kLanes];
         int lane_pixel[kLanes], lane_sample[kLanes];
         for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
+            if (stopped()) return;
             const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
             for (int l = 0; l < n; ++l) {
                 fx[l] = strata_x[i];

@@ -15,6 +15,7 @@ bool render(const SceneData& scene, const Outputs& out, Control& control, RayCou
     std::vector<RayCounts> per_thread(std::max(1, std::min(scene.settings.threads, n_tiles)));
     auto work = [&](int t) {
         TileRenderer<false> tracer(scene);
+        tracer.stop = &control.cancel;
         for (int tile; (tile = next.fetch_add(1)) < n_tiles;) {
             if (control.cancel.load(std::memory_order_relaxed)) break;
             const int tx = tile % tiles_x, ty = tile / tiles_x;
