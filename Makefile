@@ -3,8 +3,9 @@ PYTHON ?= python3.11
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-# pyproject.toml's [build-system] requires, plus CMake and Ninja where the machine has none
-BUILD_REQUIRES := 'scikit-build-core>=0.10' 'nanobind>=2.4' $(if $(shell command -v cmake),,cmake) $(if $(shell command -v ninja),,ninja)
+# pyproject.toml's [build-system] requires (read by the venv's Python), plus CMake and Ninja where the machine has none
+BUILD_REQUIRES = $$($(PY) -c 'import tomllib; print(" ".join(tomllib.load(open("pyproject.toml", "rb"))["build-system"]["requires"]))') \
+	$(if $(shell command -v cmake),,cmake) $(if $(shell command -v ninja),,ninja)
 # pytest-xdist workers: one per core, at most 8 (each holds Mitsuba, a few hundred MB)
 JOBS ?= $(shell n=$$(nproc 2>/dev/null || echo 2); [ $$n -gt 8 ] && n=8; echo $$n)
 SOURCES := pyproject.toml CMakeLists.txt $(wildcard tracer/src/*.cpp tracer/src/*.h)

@@ -84,7 +84,8 @@ def test_every_planted_fault_is_diagnosed_as_its_step(tmp_path):
     import faults
     rows = faults.table(tmp_path, env={"WHITTED_CACHE": str(tmp_path / "cache")})
     assert len(rows) == len(faults.FAULTS)
-    assert not _misdiagnosed(rows), _misdiagnosed(rows)
+    problems = _misdiagnosed(rows)
+    assert not problems, problems
 
 
 @pytest.mark.slow
@@ -98,7 +99,8 @@ def test_a_sample_of_the_planted_faults_is_diagnosed_as_its_step(tmp_path):
     assert faults.SAMPLE & faults.HELD_BACK
     rows = faults.table(tmp_path, only=faults.SAMPLE, env={"WHITTED_CACHE": str(tmp_path / "cache")})
     assert len(rows) == len(faults.SAMPLE)
-    assert not _misdiagnosed(rows), _misdiagnosed(rows)
+    problems = _misdiagnosed(rows)
+    assert not problems, problems
 
 
 @pytest.mark.slow
