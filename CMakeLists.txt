@@ -19,32 +19,53 @@ execute_process(
 find_package(nanobind CONFIG REQUIRED)
 find_package(Threads REQUIRED)
 
-# Only bindings.cpp sees Python; the renderer itself is plain C++.
-nanobind_add_module(_core NB_STATIC
-  tracer/src/bindings.cpp
+# The optimisation level of every object; -O0 gives a quick build whose images are still the same maths.
+set(TRACER_OPT "-O3" CACHE STRING "The core's optimisation flag")
+# No -ffast-math: the core relies on IEEE NaN/Inf semantics to keep them out of the image.
+# -fno-math-errno lets sqrt vectorise in the packet loops; IEEE semantics are otherwise kept.
+set(tracer_options ${TRACER_OPT} -fno-math-errno -Wall -Wextra)
+if(TRACER_NATIVE)
+  # Zen 4 and other AVX-512 chips: 512-bit vectors hold a whole packet of 8 doubles.
+  list(APPEND tracer_options -march=native -mprefer-vector-width=512)
+endif()
+# GCC 12 warns inside its own AVX-512 intrinsic headers (a false positive on _mm512 min/max).
+set_source_files_properties(tracer/src/packet.cpp tracer/src/render.cpp tracer/src/explain.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized;-Wno-uninitialized")
+
+# The renderer itself: plain C++, no Python, compiled once and linked into each module below. The flags
+# beyond tracer_options are the ones nanobind gives a module's own files, so the code is the same either way.
+add_library(tracer_render OBJECT
   tracer/src/render.cpp
-  tracer/src/explain.cpp
   tracer/src/bvh.cpp
   tracer/src/packet.cpp
   tracer/src/primary.cpp)
-target_link_libraries(_core PRIVATE Threads::Threads)
+set_target_properties(tracer_render PROPERTIES POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden)
+target_compile_options(tracer_render PRIVATE ${tracer_options} -fno-stack-protector -ffunction-sections -fdata-sections)
+
 # The ray-tree recorder behind tracer.ray_tree (explain) is a separate instantiation of the render's code,
-# in explain.cpp alone: the render's own translation unit (render.cpp) is the same either way. OFF builds
-# the core without it, for reports/bench.py to show that the render does not pay for it.
+# in explain.cpp alone; the render's objects are the same either way. OFF builds the core without it.
 option(TRACER_RECORDER "Compile the ray-tree recorder (explain)" ON)
+# The bench's A/B (reports/ab.py) links a second module from the same render objects, without the recorder:
+# its only difference from _core is explain.cpp.
+option(TRACER_AB_NORECORDER "Also build _core_norecorder, the core without the recorder" OFF)
+
+# Only bindings.cpp sees Python.
+function(tracer_module name recorder)
+  nanobind_add_module(${name} NB_STATIC
+    tracer/src/bindings.cpp
+    tracer/src/explain.cpp
+    $<TARGET_OBJECTS:tracer_render>)
+  target_link_libraries(${name} PRIVATE Threads::Threads)
+  target_compile_definitions(${name} PRIVATE WT_RECORDER=${recorder})
+  target_compile_options(${name} PRIVATE ${tracer_options})
+endfunction()
+
 if(TRACER_RECORDER)
-  set_source_files_properties(tracer/src/explain.cpp PROPERTIES COMPILE_DEFINITIONS WT_RECORDER=1)
+  tracer_module(_core 1)
 else()
-  set_source_files_properties(tracer/src/explain.cpp PROPERTIES COMPILE_DEFINITIONS WT_RECORDER=0)
+  tracer_module(_core 0)
 endif()
-# No -ffast-math: the core relies on IEEE NaN/Inf semantics to keep them out of the image.
-# -fno-math-errno lets sqrt vectorise in the packet loops; IEEE semantics are otherwise kept.
-target_compile_options(_core PRIVATE -O3 -fno-math-errno -Wall -Wextra)
-# GCC 12 warns inside its own AVX-512 intrinsic headers (a false positive on _mm512 min/max).
-set_source_files_properties(tracer/src/packet.cpp tracer/src/render.cpp tracer/src/explain.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized;-Wno-uninitialized")
-if(TRACER_NATIVE)
-  # Zen 4 and other AVX-512 chips: 512-bit vectors hold a whole packet of 8 doubles.
-  target_compile_options(_core PRIVATE -march=native -mprefer-vector-width=512)
+if(TRACER_AB_NORECORDER)
+  tracer_module(_core_norecorder 0)
 endif()
 
 install(TARGETS _core LIBRARY DESTINATION tracer)

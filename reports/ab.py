@@ -17,22 +17,35 @@ WORKER = ROOT / "reports" / "anchors" / "core_worker.py"
 RECORDER_SCENES = ("whitted_1980", "mesh_knot", "glass_sphere", "cornell_box")
 
 
-def build_core_variant(name: str, *cmake_args: str) -> tuple[Path | None, str]:
-    """Builds the core with other CMake options into build/bench-NAME (incremental); (None, why) on failure."""
+def build_ab_cores(optimise: str = "-O3") -> tuple[Path | None, Path | None, str]:
+    """One CMake build (Release, this CMakeLists.txt) of the core with the recorder and of the same render
+    objects linked without it (TRACER_AB_NORECORDER), into build/bench-ab (incremental): (with, without, "")
+    or (None, None, why). ``optimise`` -O0 is a quick build for checking the A/B itself; its ratios mean
+    nothing."""
     import shutil
     import sysconfig
     cmake = shutil.which("cmake", path=str(Path(sys.executable).parent)) or shutil.which("cmake")
     if cmake is None:
-        return None, "cmake not found"
-    d = ROOT / "build" / f"bench-{name}"
+        return None, None, "cmake not found"
+    d = ROOT / "build" / ("bench-ab" if optimise == "-O3" else f"bench-ab{optimise}")
     cfg = [cmake, "-S", str(ROOT), "-B", str(d), "-DCMAKE_BUILD_TYPE=Release", f"-DPython_EXECUTABLE={sys.executable}",
-           *cmake_args]
-    for cmd in (cfg, [cmake, "--build", str(d), "--target", "_core", "-j", "2"]):
+           "-DTRACER_RECORDER=ON", "-DTRACER_AB_NORECORDER=ON", f"-DTRACER_OPT={optimise}"]
+    for cmd in (cfg, [cmake, "--build", str(d), "--target", "_core", "_core_norecorder", "-j", "2"]):
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=ROOT)
         if r.returncode != 0:
-            return None, f"{' '.join(cmd[:3])} failed: {(r.stderr or r.stdout).strip()[-300:]}"
-    so = sorted(d.glob("_core*" + (sysconfig.get_config_var("EXT_SUFFIX") or ".so")))
-    return (so[0], "") if so else (None, f"no _core module in {d}")
+            return None, None, f"{' '.join(cmd[:3])} failed: {(r.stderr or r.stdout).strip()[-300:]}"
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    so = [d / f"{n}{suffix}" for n in ("_core", "_core_norecorder")]
+    missing = [p.name for p in so if not p.is_file()]
+    return (so[0], so[1], "") if not missing else (None, None, f"no {', '.join(missing)} in {d}")
+
+
+def render_objects_shared(without_so: Path) -> bool:
+    """Whether the module without the recorder links the render's own objects (the tracer_render library)
+    rather than a compile of its own: read from its link command in the build folder."""
+    link = without_so.parent / "CMakeFiles" / "_core_norecorder.dir" / "link.txt"
+    text = link.read_text() if link.is_file() else ""
+    return all(f"tracer_render.dir/tracer/src/{f}.cpp.o" in text for f in ("render", "packet", "bvh", "primary"))
 
 
 def ab_cores(a_so, b_so, requests: list[dict], repeats: int) -> list[dict]:
@@ -68,34 +81,32 @@ def ab_cores(a_so, b_so, requests: list[dict], repeats: int) -> list[dict]:
     return rows
 
 
-def part_recorder(args) -> dict:
-    """The cost of the recorder when it is not recording: the installed core (recorder compiled in) against
-    one built without it, on the same renders. Ratios are with / without (1.0: it costs nothing)."""
-    # Both builds made the same way (this CMake, Release), so that only the option differs.
-    so, why = build_core_variant("norecorder", "-DTRACER_RECORDER=OFF")
-    with_so, why2 = build_core_variant("recorder", "-DTRACER_RECORDER=ON") if so else (None, "")
-    if so is None or with_so is None:
-        print(f"\n== recorder A/B skipped: {why or why2} ==")
-        return {"skipped": why or why2}
+def part_recorder(args, optimise: str = "-O3") -> dict:
+    """The cost of the recorder when it is not recording: the core with the recorder compiled in against
+    the same render objects linked without it, on the same renders. Ratios are with / without (1.0: it
+    costs nothing)."""
+    with_so, so, why = build_ab_cores(optimise)
+    if so is None:
+        print(f"\n== recorder A/B skipped: {why} ==")
+        return {"skipped": why}
     print(f"\n== Render time with the recorder compiled in / without it (median of {args.repeats}, alternating) ==")
     size = [args.size * 3 // 2, args.size * 9 // 8]  # 768 x 576 by default: renders of 0.1 s and more
     reqs = [{"scene": str(ROOT / f"scenes/canonical/{n}.toml"), "spp": 16, "threads": 2, "size": size}
             for n in RECORDER_SCENES]
-    # The render's object file, compiled in both builds: identical bytes mean the render's code is the same.
-    objs = [Path(x).parent / "CMakeFiles" / "_core.dir" / "tracer" / "src" / "render.cpp.o" for x in (so, with_so)]
-    same_object = all(o.is_file() for o in objs) and objs[0].read_bytes() == objs[1].read_bytes()
-    print(f"  render.cpp's object file identical in both builds: {'yes' if same_object else 'NO'}")
-    rows = ab_cores(Path(so), Path(with_so), reqs, args.repeats)
+    # One compile of the render's code, linked into both: the render's machine code is the same bytes.
+    shared = render_objects_shared(so)
+    print(f"  the render's objects shared by both modules: {'yes' if shared else 'NO'}")
+    rows = ab_cores(so, with_so, reqs, args.repeats)
     for r in rows:
         print(f"  {Path(r['scene']).stem:16s} without {r['a_seconds']:.4f} s  with {r['b_seconds']:.4f} s  "
               f"ratio {r['ratio']:.3f}{'' if r['same_image'] else '  (images differ!)'}")
     ratios = [r["ratio"] for r in rows]
     # The control: one build against itself, in two processes, the same way: the noise of the comparison.
-    control = [r["ratio"] for r in ab_cores(Path(so), Path(so), reqs, args.repeats)]
+    control = [r["ratio"] for r in ab_cores(so, so, reqs, args.repeats)]
     print(f"  median ratio {statistics.median(ratios):.3f}; control (one build against itself) "
           + ", ".join(f"{c:.3f}" for c in control))
     return {"rows": rows, "median_ratio": statistics.median(ratios), "without": str(so), "with": str(with_so),
-            "render_object_identical": same_object, "control_ratios": control}
+            "render_objects_shared": shared, "control_ratios": control}
 
 
 def part_against(rev: str, args) -> dict:
@@ -125,7 +136,7 @@ def _against(rev: str, args) -> dict:
         if r.returncode != 0:
             return {"skipped": f"building {rev}'s core failed: {(r.stderr or r.stdout).strip()[-300:]}"}
     old_so = sorted(d.glob("_core*" + sysconfig.get_config_var("EXT_SUFFIX")))[0]
-    new_so, why = build_core_variant("recorder", "-DTRACER_RECORDER=ON")
+    new_so, _, why = build_ab_cores()
     if new_so is None:
         return {"skipped": why}
     site = sysconfig.get_paths()["purelib"]

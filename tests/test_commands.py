@@ -40,7 +40,8 @@ def test_main_job_with_a_broken_scene_fails_with_its_message(tmp_path):
 def test_benchmark_runs_and_records_its_targets(tmp_path):
     out = tmp_path / "bench.json"
     r = run("-m", "reports.bench", "scenes/canonical/hard_shadow.toml", "--repeats", "1", "--size", "64", "--spps", "1,4",
-            "--tri-counts", "100,1000", "--sphere-counts", "1,8", "--embree-sizes", "1000,4000", "--out", out)
+            "--tri-counts", "100,1000", "--sphere-counts", "1,8", "--embree-sizes", "1000,4000", "--out", out,
+            "--skip", "recorder")  # the recorder's A/B builds the core twice at -O3: the test below, at -O0
     assert r.returncode == 0, r.stderr[-2000:]
     data = json.loads(out.read_text())
     assert {"equal_spp", "scenes", "scaling", "targets", "machine", "versions", "settings"} <= set(data)
@@ -58,11 +59,32 @@ def test_benchmark_runs_and_records_its_targets(tmp_path):
         assert all(r["ratio_best_of"] == min(r["embree_seconds_runs"]) / min(r["tracer_seconds_runs"])
                    for r in emb["build"])
         assert any("Embree-16" in t["target"] for t in data["targets"])
-    # The recorder's A/B: the installed core against one built without the recorder, the same images.
-    rec = data["recorder"]
+    assert data["recorder"] == {} and not any("recorder" in t["target"] for t in data["targets"])
+
+
+@pytest.mark.slow
+def test_the_recorder_ab_links_one_render_compile_twice_and_renders_the_same_images():
+    # The bench's recorder part: one CMake build whose two modules differ only in explain.cpp, alternating in
+    # two workers. At -O0 (a quick build): this checks the A/B, not the recorder's cost (make bench does).
+    import argparse
+
+    from reports.ab import part_recorder
+    from reports.bench import targets
+    rec = part_recorder(argparse.Namespace(repeats=1, size=32), optimise="-O0")
     assert "skipped" not in rec, rec
+    assert rec["render_objects_shared"] is True and Path(rec["with"]).name.startswith("_core.")
+    assert Path(rec["without"]).name.startswith("_core_norecorder.")
     assert len(rec["rows"]) == 4 and all(r["ratio"] > 0 and r["same_image"] for r in rec["rows"])
-    assert any("recorder costs nothing" in t["target"] for t in data["targets"])
+    assert len(rec["control_ratios"]) == 4
+    (row,) = [t for t in targets([], {}, {}, recorder=rec) if "recorder costs nothing" in t["target"]]
+    assert row["measured"].startswith("object code shared")
+    # The module without the recorder refuses to record, in one clear line.
+    import subprocess
+    code = ("import sys; sys.path.insert(0, 'reports/anchors'); import core_worker; core_worker.load_core(sys.argv[1]);"
+            " import scenes, tracer; s = scenes.load('scenes/canonical/hard_shadow.toml');"
+            " tracer.ray_tree(s, 10, 10)")
+    r = subprocess.run([sys.executable, "-c", code, rec["without"]], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode != 0 and "built without the recorder" in r.stderr, r.stderr[-1500:]
 
 
 def test_benchmark_against_an_unknown_revision_says_so_in_one_line(tmp_path):

@@ -13,6 +13,7 @@ import scenes
 import tracer
 from reference import diagnosis, evidence, gate, store
 
+import faults
 from test_gate import ROOT, builtin_candidate
 
 
@@ -63,7 +64,6 @@ def test_the_shift_estimate_finds_a_half_pixel_and_a_zoom():
 
 
 def _misdiagnosed(rows):
-    import faults
     problems = []
     for r in rows:
         if r["name"] in faults.UNSEEN:
@@ -77,13 +77,23 @@ def _misdiagnosed(rows):
     return problems
 
 
+@pytest.fixture(scope="session")
+def shared_cache(tmp_path_factory):
+    """One on-demand reference cache for every fault of the table, shared by the xdist workers (the cache is
+    safe under concurrency: test_external's xdist test)."""
+    import os
+    base = tmp_path_factory.getbasetemp()
+    return (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "faults-cache"
+
+
 @pytest.mark.exhaustive
-def test_every_planted_fault_is_diagnosed_as_its_step(tmp_path):
-    """tests/faults.py's table through the documented route: each fault named as the step it breaks; those
-    the gate cannot see (UNSEEN) pass every scene, those named wrongly today (MISNAMED) still get that step."""
-    import faults
-    rows = faults.table(tmp_path, env={"WHITTED_CACHE": str(tmp_path / "cache")})
-    assert len(rows) == len(faults.FAULTS)
+@pytest.mark.parametrize("name", [f[0] for f in faults.FAULTS])
+def test_every_planted_fault_is_diagnosed_as_its_step(name, tmp_path, shared_cache):
+    """tests/faults.py's table through the documented route, one fault per test: each named as the step it
+    breaks; those the gate cannot see (UNSEEN) pass every scene, those named wrongly today (MISNAMED) still
+    get that step. ``python tests/faults.py OUT`` prints the whole table."""
+    rows = faults.table(tmp_path, workers=1, only={name}, env={"WHITTED_CACHE": str(shared_cache)})
+    assert len(rows) == 1
     problems = _misdiagnosed(rows)
     assert not problems, problems
 
@@ -93,7 +103,6 @@ def test_a_sample_of_the_planted_faults_is_diagnosed_as_its_step(tmp_path):
     """The table's route in `make test`: faults.SAMPLE (the core in both modes, the example in exact mode,
     one of them held back) gated over every canonical scene, each named as its step. The whole table is
     `make test-all`'s."""
-    import faults
     assert {(f[1], f[3]) for f in faults.FAULTS if f[0] in faults.SAMPLE} == {
         ("core", "exact"), ("core", "statistical"), ("example", "exact")}
     assert faults.SAMPLE & faults.HELD_BACK
