@@ -25,7 +25,8 @@ set(TRACER_OPT "-O3" CACHE STRING "The core's optimisation flag")
 # -fno-math-errno lets sqrt vectorise in the packet loops; IEEE semantics are otherwise kept.
 set(tracer_options ${TRACER_OPT} -fno-math-errno -Wall -Wextra)
 if(TRACER_NATIVE)
-  # Zen 4 and other AVX-512 chips: 512-bit vectors hold a whole packet of 8 doubles.
+  # The chip's own vectors (tracer/src/simd.h): AVX-512 (8 doubles a register) where it has them, else
+  # AVX2 and FMA (4), else plain arrays.
   list(APPEND tracer_options -march=native -mprefer-vector-width=512)
 endif()
 # GCC 12 warns inside its own AVX-512 intrinsic headers (a false positive on _mm512 min/max).
@@ -57,6 +58,9 @@ function(tracer_module name recorder)
   target_link_libraries(${name} PRIVATE Threads::Threads)
   target_compile_definitions(${name} PRIVATE WT_RECORDER=${recorder})
   target_compile_options(${name} PRIVATE ${tracer_options})
+  if(TRACER_NATIVE)
+    target_compile_definitions(${name} PRIVATE WT_NATIVE=1)
+  endif()
 endfunction()
 
 if(TRACER_RECORDER)

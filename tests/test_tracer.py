@@ -370,6 +370,22 @@ def test_cli_bad_scene_gets_the_loaders_message(tmp_path):
     assert r.returncode == 2 and "does not exist" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_the_core_uses_the_widest_vectors_of_the_chip_it_was_built_on():
+    # A native build (the default) on a chip with AVX2 and FMA but not AVX-512 once fell back to plain
+    # arrays, several times slower (simd.h); the build must pick the chip's own vectors.
+    from tracer import _core
+    if not _core.NATIVE:
+        pytest.skip("built with TRACER_NATIVE=OFF: for other machines, the plain arrays by design")
+    flags = set()
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("flags"):
+            flags = set(line.split(":", 1)[1].split())
+            break
+    want = ("avx512" if {"avx512f", "avx512dq"} <= flags else "avx2" if {"avx2", "fma"} <= flags
+            else "plain arrays")
+    assert _core.SIMD == want, (_core.SIMD, want)
+
+
 def test_core_releases_the_gil():
     import threading
     import time

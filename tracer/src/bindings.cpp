@@ -10,6 +10,7 @@
 #include <string>
 
 #include "scene.h"
+#include "simd.h"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -190,6 +191,13 @@ NB_MODULE(_core, m) {
         .def(nb::init<>())
         .def_prop_ro("pixels_done", [](const wt::Control& c) { return c.pixels_done.load(); })
         .def("cancel", [](wt::Control& c) { c.cancel.store(true); });
+    // The vectors the core was compiled for (simd.h), and whether for the building machine's own chip.
+    m.attr("SIMD") = WT_AVX512 ? "avx512" : (WT_AVX2 ? "avx2" : "plain arrays");
+#ifdef WT_NATIVE
+    m.attr("NATIVE") = true;
+#else
+    m.attr("NATIVE") = false;
+#endif
     m.attr("MIN_WEIGHT") = wt::kMinWeight;
     m.attr("MAX_SPECULAR_RAYS") = wt::kMaxSpecularRays;
     m.attr("FAULT_NO_SHADOWS") = static_cast<uint32_t>(wt::kNoShadows);

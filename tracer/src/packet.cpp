@@ -378,7 +378,7 @@ namespace {
 // quadrilateral can hit anything in a box that is out. Boxes are floats, exact in double.
 struct Frustum {
     alignas(32) double n[3][4], t[4];
-#if WT_AVX512
+#if WT_AVX512 || WT_AVX2
     __m256d nx, ny, nz, th, px, py, pz;
 #endif
     Frustum(const Bvh& bvh, const Vec3& eye, const Vec3 (&corners)[4]) {
@@ -394,7 +394,7 @@ struct Frustum {
             n[0][k] = c.x; n[1][k] = c.y; n[2][k] = c.z;
             t[k] = dot(c, eye) - 1e-7 * margin;
         }
-#if WT_AVX512
+#if WT_AVX512 || WT_AVX2
         nx = _mm256_load_pd(n[0]); ny = _mm256_load_pd(n[1]); nz = _mm256_load_pd(n[2]);
         th = _mm256_load_pd(t);
         const __m256d zero = _mm256_setzero_pd();
@@ -403,7 +403,7 @@ struct Frustum {
 #endif
     }
     WT_INLINE bool inside(const BvhNode& nd) const {
-#if WT_AVX512
+#if WT_AVX512 || WT_AVX2
         const __m256d x = _mm256_blendv_pd(_mm256_set1_pd(nd.lo[0]), _mm256_set1_pd(nd.hi[0]), px);
         const __m256d y = _mm256_blendv_pd(_mm256_set1_pd(nd.lo[1]), _mm256_set1_pd(nd.hi[1]), py);
         const __m256d z = _mm256_blendv_pd(_mm256_set1_pd(nd.lo[2]), _mm256_set1_pd(nd.hi[2]), pz);

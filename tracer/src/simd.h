@@ -1,5 +1,8 @@
 // A packet's lanes as one value of kWidth doubles, and masks of kWidth lanes. With AVX-512 a value is a
-// pair of registers; without it, a plain array whose loops the compiler vectorises as far as it can.
+// pair of registers; with AVX2 and FMA (most x86-64 chips without AVX-512) four; otherwise a plain array
+// whose loops the compiler vectorises as far as it can. The AVX2 value does each operation as the plain
+// array does (the same IEEE operations, the same order in reduce_add, 1 / sqrt for rsqrt), so on a chip
+// without AVX-512 the images are those of the plain arrays, bit for bit.
 // Written out because GCC's auto-vectoriser gave up on the shading loops (a loop-invariant branch or a
 // gather was enough), leaving them scalar.
 #pragma once
@@ -9,9 +12,15 @@
 // The vector code needs AVX-512 F and DQ (every AVX-512 chip since Skylake-SP; not Knights Landing).
 #if defined(__AVX512F__) && defined(__AVX512DQ__)
 #define WT_AVX512 1
+#define WT_AVX2 0
+#include <immintrin.h>
+#elif defined(__AVX2__) && defined(__FMA__)
+#define WT_AVX512 0
+#define WT_AVX2 1
 #include <immintrin.h>
 #else
 #define WT_AVX512 0
+#define WT_AVX2 0
 #endif
 
 namespace wt {
@@ -107,6 +116,89 @@ template <int W> WT_INLINE Mask isfinite(const VN<W>& a) {  // |a| < inf, false 
     Mask m = 0;
     for (int i = 0; i < VN<W>::N; ++i)
         m |= static_cast<Mask>(_mm512_cmp_pd_mask(_mm512_abs_pd(a.v[i]), _mm512_set1_pd(INFINITY), _CMP_LT_OQ)) << (8 * i);
+    return m;
+}
+
+#elif WT_AVX2
+
+// Lane k of a 4-lane (or 8-lane) register is all ones where bit k of m is set.
+WT_INLINE __m256d lanes4(unsigned m) {
+    const __m256i bit = _mm256_setr_epi64x(1, 2, 4, 8);
+    return _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(_mm256_set1_epi64x(m), bit), bit));
+}
+WT_INLINE __m256 lanes8(unsigned m) {
+    const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+    return _mm256_castsi256_ps(_mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(static_cast<int>(m)), bit), bit));
+}
+
+template <int W>
+struct VN {
+    using V = VN;
+    static constexpr int N = W / 4;
+    __m256d v[N];
+    VN() = default;
+    VN(double x) { for (int i = 0; i < N; ++i) v[i] = _mm256_set1_pd(x); }
+    static V load(const double* p) { V r; for (int i = 0; i < N; ++i) r.v[i] = _mm256_load_pd(p + 4 * i); return r; }
+    static V loadu(const double* p) { V r; for (int i = 0; i < N; ++i) r.v[i] = _mm256_loadu_pd(p + 4 * i); return r; }
+    void store(double* p) const { for (int i = 0; i < N; ++i) _mm256_store_pd(p + 4 * i, v[i]); }
+#define WT_BIN(op, fn) \
+    friend V operator op(const V& a, const V& b) { V r; for (int i = 0; i < N; ++i) r.v[i] = fn(a.v[i], b.v[i]); return r; }
+    WT_BIN(+, _mm256_add_pd) WT_BIN(-, _mm256_sub_pd) WT_BIN(*, _mm256_mul_pd) WT_BIN(/, _mm256_div_pd)
+#undef WT_BIN
+    friend V operator-(const V& a) {
+        V r;
+        for (int i = 0; i < N; ++i) r.v[i] = _mm256_xor_pd(a.v[i], _mm256_set1_pd(-0.0));
+        return r;
+    }
+#define WT_CMP(op, pred) \
+    friend Mask operator op(const V& a, const V& b) { \
+        Mask m = 0; \
+        for (int i = 0; i < N; ++i) m |= static_cast<Mask>(_mm256_movemask_pd(_mm256_cmp_pd(a.v[i], b.v[i], pred))) << (4 * i); \
+        return m; \
+    }
+    WT_CMP(<, _CMP_LT_OQ) WT_CMP(<=, _CMP_LE_OQ) WT_CMP(>, _CMP_GT_OQ) WT_CMP(>=, _CMP_GE_OQ)
+    WT_CMP(!=, _CMP_NEQ_UQ)
+#undef WT_CMP
+};
+#define WT_UN(name, expr) \
+    template <int W> WT_INLINE VN<W> name(const VN<W>& a) { \
+        VN<W> r; \
+        for (int i = 0; i < VN<W>::N; ++i) { const __m256d x = a.v[i]; r.v[i] = expr; } \
+        return r; \
+    }
+WT_UN(sqrt, _mm256_sqrt_pd(x))
+WT_UN(floor, _mm256_round_pd(x, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC))
+WT_UN(rsqrt, _mm256_div_pd(_mm256_set1_pd(1.0), _mm256_sqrt_pd(x)))  // as the plain arrays: 1 / sqrt(x)
+WT_UN(abs, _mm256_andnot_pd(_mm256_set1_pd(-0.0), x))
+#undef WT_UN
+// minpd / maxpd are a < b ? a : b and a > b ? a : b, the second operand on NaN, as the plain arrays.
+template <int W> WT_INLINE VN<W> min(const VN<W>& a, const VN<W>& b) {
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm256_min_pd(a.v[i], b.v[i]);
+    return r;
+}
+template <int W> WT_INLINE VN<W> max(const VN<W>& a, const VN<W>& b) {
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm256_max_pd(a.v[i], b.v[i]);
+    return r;
+}
+template <int W> WT_INLINE VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm256_blendv_pd(b.v[i], a.v[i], lanes4(m >> (4 * i)));
+    return r;
+}
+template <int W> WT_INLINE double reduce_add(const VN<W>& a) {  // lane by lane, in order, as the plain arrays
+    alignas(32) double l[W];
+    a.store(l);
+    double s = 0;
+    for (int k = 0; k < W; ++k) s += l[k];
+    return s;
+}
+template <int W> WT_INLINE Mask isfinite(const VN<W>& a) {  // |a| < inf, false for NaN
+    Mask m = 0;
+    for (int i = 0; i < VN<W>::N; ++i)
+        m |= static_cast<Mask>(_mm256_movemask_pd(_mm256_cmp_pd(_mm256_andnot_pd(_mm256_set1_pd(-0.0), a.v[i]),
+                                                                _mm256_set1_pd(INFINITY), _CMP_LT_OQ))) << (4 * i);
     return m;
 }
 
@@ -206,6 +298,73 @@ WT_INLINE VN<16> to_double(const VF<16>& x) {
     r.v[1] = _mm512_cvtps_pd(_mm512_extractf32x8_ps(x.v, 1));
     return r;
 }
+#elif WT_AVX2
+static_assert(kWidth == 16, "the float box test holds a packet in two AVX registers");
+template <> struct VF<16> {
+    __m256 v[2];
+    VF() = default;
+    VF(float x) { v[0] = v[1] = _mm256_set1_ps(x); }
+    static VF load(const float* p) { VF r; r.v[0] = _mm256_load_ps(p); r.v[1] = _mm256_load_ps(p + 8); return r; }
+#define WT_F(name, fn) \
+    friend VF name(VF a, VF b) { VF r; r.v[0] = fn(a.v[0], b.v[0]); r.v[1] = fn(a.v[1], b.v[1]); return r; }
+    WT_F(operator*, _mm256_mul_ps)
+    WT_F(operator+, _mm256_add_ps)
+    WT_F(operator/, _mm256_div_ps)
+    WT_F(min, _mm256_min_ps)
+    WT_F(max, _mm256_max_ps)
+#undef WT_F
+#define WT_FC(name, pred) \
+    friend Mask name(VF a, VF b) { \
+        return static_cast<Mask>(_mm256_movemask_ps(_mm256_cmp_ps(a.v[0], b.v[0], pred))) | \
+               static_cast<Mask>(_mm256_movemask_ps(_mm256_cmp_ps(a.v[1], b.v[1], pred))) << 8; \
+    }
+    WT_FC(operator<=, _CMP_LE_OQ)
+    WT_FC(operator<, _CMP_LT_OQ)
+    WT_FC(not_greater, _CMP_NGT_UQ)  // true for NaN
+#undef WT_FC
+    friend VF fmsub(VF a, VF b, VF c) { VF r; for (int i = 0; i < 2; ++i) r.v[i] = _mm256_fmsub_ps(a.v[i], b.v[i], c.v[i]); return r; }
+    friend VF fmadd(VF a, VF b, VF c) { VF r; for (int i = 0; i < 2; ++i) r.v[i] = _mm256_fmadd_ps(a.v[i], b.v[i], c.v[i]); return r; }
+    friend VF abs(VF a) { VF r; for (int i = 0; i < 2; ++i) r.v[i] = _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.v[i]); return r; }
+    friend VF select(Mask m, VF a, VF b) {
+        VF r;
+        for (int i = 0; i < 2; ++i) r.v[i] = _mm256_blendv_ps(b.v[i], a.v[i], lanes8(m >> (8 * i)));
+        return r;
+    }
+};
+// Double to float lanes, rounded to nearest (the default rounding), or upwards: nearest, then one float up
+// where that fell below x (the plain arrays' nextafter, on the float's bits: +1 above zero, -1 below it, the
+// smallest subnormal from a zero). And back, exact.
+WT_INLINE __m256 join(__m128 lo, __m128 hi) { return _mm256_insertf128_ps(_mm256_castps128_ps256(lo), hi, 1); }
+template <int W> WT_INLINE VF<W> float_nearest(const VN<W>& x) {
+    VF<W> r;
+    for (int i = 0; i < 2; ++i) r.v[i] = join(_mm256_cvtpd_ps(x.v[2 * i]), _mm256_cvtpd_ps(x.v[2 * i + 1]));
+    return r;
+}
+WT_INLINE __m128 up4(__m256d x) {
+    const __m128 f = _mm256_cvtpd_ps(x);
+    const int below = _mm256_movemask_pd(_mm256_cmp_pd(_mm256_cvtps_pd(f), x, _CMP_LT_OQ));
+    if (!below) return f;
+    const __m128i bit = _mm_setr_epi32(1, 2, 4, 8);
+    const __m128i sel = _mm_cmpeq_epi32(_mm_and_si128(_mm_set1_epi32(below), bit), bit);
+    const __m128i fi = _mm_castps_si128(f);
+    const __m128i zero = _mm_castps_si128(_mm_cmpeq_ps(f, _mm_setzero_ps()));
+    const __m128i step = _mm_or_si128(_mm_srai_epi32(fi, 31), _mm_set1_epi32(1));  // -1 below zero, +1 above
+    const __m128i up = _mm_blendv_epi8(_mm_add_epi32(fi, step), _mm_set1_epi32(1), zero);
+    return _mm_castsi128_ps(_mm_blendv_epi8(fi, up, sel));
+}
+template <int W> WT_INLINE VF<W> float_up(const VN<W>& x) {
+    VF<W> r;
+    for (int i = 0; i < 2; ++i) r.v[i] = join(up4(x.v[2 * i]), up4(x.v[2 * i + 1]));
+    return r;
+}
+WT_INLINE VN<16> to_double(const VF<16>& x) {
+    VN<16> r;
+    for (int i = 0; i < 2; ++i) {
+        r.v[2 * i] = _mm256_cvtps_pd(_mm256_castps256_ps128(x.v[i]));
+        r.v[2 * i + 1] = _mm256_cvtps_pd(_mm256_extractf128_ps(x.v[i], 1));
+    }
+    return r;
+}
 #else
 template <int W> struct VF {
     float v[W];
@@ -263,6 +422,14 @@ WT_INLINE Mask lanes_equal(const int32_t* v, int32_t x) {
 #if WT_AVX512
     static_assert(kWidth == 16, "one compare of 16 lanes");
     return _mm512_cmpeq_epi32_mask(_mm512_loadu_si512(v), _mm512_set1_epi32(x));
+#elif WT_AVX2
+    static_assert(kWidth == 16, "two compares of 8 lanes");
+    const __m256i xs = _mm256_set1_epi32(x);
+    auto eq = [&](int i) {
+        const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(v + 8 * i));
+        return static_cast<Mask>(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(a, xs))));
+    };
+    return eq(0) | eq(1) << 8;
 #else
     Mask m = 0;
     for (int k = 0; k < kWidth; ++k) m |= Mask(v[k] == x) << k;
