@@ -19,7 +19,8 @@ execute_process(
 find_package(nanobind CONFIG REQUIRED)
 find_package(Threads REQUIRED)
 
-# The optimisation level of every object; -O0 gives a quick build whose images are still the same maths.
+# The optimisation level of every object. -O0 is a quick build for checking the bench's A/B itself: it fuses
+# no products into FMAs, so its images can differ from -O3's in the last bits.
 set(TRACER_OPT "-O3" CACHE STRING "The core's optimisation flag")
 # No -ffast-math: the core relies on IEEE NaN/Inf semantics to keep them out of the image.
 # -fno-math-errno lets sqrt vectorise in the packet loops; IEEE semantics are otherwise kept.

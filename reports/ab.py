@@ -18,7 +18,7 @@ RECORDER_SCENES = ("whitted_1980", "mesh_knot", "glass_sphere", "cornell_box")
 
 
 def build_ab_cores(optimise: str = "-O3") -> tuple[Path | None, Path | None, str]:
-    """One CMake build (Release, this CMakeLists.txt) of the core with the recorder and of the same render
+    """One CMake build (this CMakeLists.txt) of the core with the recorder and of the same render
     objects linked without it (TRACER_AB_NORECORDER), into build/bench-ab (incremental): (with, without, "")
     or (None, None, why). ``optimise`` -O0 is a quick build for checking the A/B itself; its ratios mean
     nothing."""
@@ -28,8 +28,12 @@ def build_ab_cores(optimise: str = "-O3") -> tuple[Path | None, Path | None, str
     if cmake is None:
         return None, None, "cmake not found"
     d = ROOT / "build" / ("bench-ab" if optimise == "-O3" else f"bench-ab{optimise}")
-    cfg = [cmake, "-S", str(ROOT), "-B", str(d), "-DCMAKE_BUILD_TYPE=Release", f"-DPython_EXECUTABLE={sys.executable}",
-           "-DTRACER_RECORDER=ON", "-DTRACER_AB_NORECORDER=ON", f"-DTRACER_OPT={optimise}"]
+    # Makefiles whatever CMAKE_GENERATOR says: render_objects_shared reads their link command.
+    # A quick build is a Debug one without -g, so that nanobind's own files are not optimised for size either.
+    kind = ["-DCMAKE_BUILD_TYPE=Release"] if optimise == "-O3" else ["-DCMAKE_BUILD_TYPE=Debug", "-DCMAKE_CXX_FLAGS_DEBUG="]
+    cfg = [cmake, "-S", str(ROOT), "-B", str(d), "-G", "Unix Makefiles", *kind,
+           f"-DPython_EXECUTABLE={sys.executable}", "-DTRACER_RECORDER=ON", "-DTRACER_AB_NORECORDER=ON",
+           f"-DTRACER_OPT={optimise}"]
     for cmd in (cfg, [cmake, "--build", str(d), "--target", "_core", "_core_norecorder", "-j", "2"]):
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=ROOT)
         if r.returncode != 0:
