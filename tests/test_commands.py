@@ -79,11 +79,11 @@ def test_the_recorder_ab_links_one_render_compile_twice_and_renders_the_same_ima
     (row,) = [t for t in targets([], {}, {}, recorder=rec) if "recorder costs nothing" in t["target"]]
     assert row["measured"].startswith("object code shared")
     # The module without the recorder refuses to record, in one clear line.
-    import subprocess
     code = ("import sys; sys.path.insert(0, 'reports/anchors'); import core_worker; core_worker.load_core(sys.argv[1]);"
             " import scenes, tracer; s = scenes.load('scenes/canonical/hard_shadow.toml');"
             " tracer.ray_tree(s, 10, 10)")
-    r = subprocess.run([sys.executable, "-c", code, rec["without"]], cwd=ROOT, capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", code, rec["without"]], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
     assert r.returncode != 0 and "built without the recorder" in r.stderr, r.stderr[-1500:]
 
 
