@@ -428,7 +428,7 @@ def test_cli_ctrl_c_stops_cleanly_and_writes_nothing(tmp_path):
     proc.send_signal(signal.SIGINT)
     t0 = time.perf_counter()
     stdout, stderr = proc.communicate(timeout=60)
-    assert time.perf_counter() - t0 < 10, "the core did not stop at the next tile"
+    assert time.perf_counter() - t0 < 10, "the core did not stop at once"
     assert proc.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     assert not out.exists()

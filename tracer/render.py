@@ -114,7 +114,7 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
     """Renders ``scene``; ``spp`` and ``pattern`` default to the scene's render settings.
 
     ``progress`` is called as progress(pixels_done, pixels_total) from the calling thread while the core
-    renders with the GIL released. Ctrl-C cancels the render (the core stops at the next tile) and
+    renders with the GIL released. Ctrl-C cancels the render (the core stops before its next pixel or packet) and
     re-raises KeyboardInterrupt. The image is bit-identical for any ``threads``. ``faults`` plants known
     bugs (``tracer.FAULTS``) for the gate's own tests; leave it 0. ``_frustum_lists=False`` (for the tests)
     sends camera packets through the tree walk instead of their frustum lists: the same outputs, bit for bit.
