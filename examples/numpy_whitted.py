@@ -71,7 +71,9 @@ FAULTS = ("half_pixel", "fov_wide", "flip_y",  # camera and ray generation
           # A fourth set, written after the rules' third round
           "eye_shifted", "rect_u_half", "albedo_squared", "shadow_light_offset", "mirror_reflectance_half",
           "refract_eta_squared", "fresnel_no_square", "depth_off_by_two", "jitter_x_only", "gamma_18",
-          "ambient_times_two")
+          "ambient_times_two",
+          # A fifth set, each confined to pixels the conditioning mask used to cover wholesale
+          "fresnel_grazing_clamp", "tir_near_critical", "shadow_near_ignored")
 FAULT = set()
 VARIANCE = []  # the last render's variance of each pixel's mean (jittered, spp > 1), or empty
 
@@ -256,6 +258,8 @@ class Scene:
 
     def occluded(self, o, d, dist):
         t, shape, _ = self.intersect(o, d, tmax=dist)
+        if "shadow_near_ignored" in FAULT:  # a blocker nearer than 0.005 taken for the surface itself
+            return (t < dist) & (t > 0.005)
         if "shadow_ignores_spheres" in FAULT:  # the shadow test written for planes and meshes alone
             blocked = (t < dist) & np.array([self.shapes[i]["type"] != "sphere" if i >= 0 else False for i in shape],
                                             dtype=bool)
@@ -540,9 +544,15 @@ def render(data, spp, pattern, seed, rec=None, pick=None):
         tir = sin2_t > 1 if OPT.tir_strict else sin2_t >= 1
         if "tir_early" in FAULT:  # the critical angle taken too soon
             tir = sin2_t >= 0.8
+        if "tir_near_critical" in FAULT:  # "numerically safe": total reflection from sin^2 = 0.99
+            tir = sin2_t >= 0.99
         cos_t = np.sqrt(np.maximum(0.0, 1 - sin2_t))
-        rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t)
-        rp = (n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t)
+        cf = cos_i
+        if "fresnel_grazing_clamp" in FAULT:  # the cosine kept from 0 "to avoid the grazing singularity"
+            cf = np.maximum(cos_i, 0.05)
+            cos_t = np.sqrt(np.maximum(0.0, 1 - eta * eta * (1 - cf * cf)))
+        rs = (n1 * cf - n2 * cos_t) / (n1 * cf + n2 * cos_t)
+        rp = (n2 * cf - n1 * cos_t) / (n2 * cf + n1 * cos_t)
         F = 0.5 * (rs * rs + rp * rp)
         if "fresnel_constant" in FAULT:
             F = np.full(len(F), 0.1)

@@ -3,7 +3,8 @@
 ``python -m reference update [SCENES...] [--force]`` and ``python -m reference status [SCENES...]``; ``python
 -m reference xml SCENE OUT.xml`` writes the reference's Mitsuba 3 scene (meshes as PLY files beside it).
 
-With no scenes: every canonical scene (exact and converged references) and every stress scene (exact).
+With no scenes: every canonical scene (exact and converged references) and every stress scene (exact). A
+scene of your own (outside this package) keeps its references in ``references/<name>/`` beside its file.
 ``update`` regenerates missing or stale references only; a fresh one is kept unless ``--force``.
 """
 from __future__ import annotations
@@ -28,7 +29,12 @@ def kinds_for(path: Path):
 def main(argv=None, prog: str = "python -m reference") -> int:
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    u = sub.add_parser("update", help="render missing or stale references")
+    u = sub.add_parser("update", help="render missing or stale references", description=(
+        "Renders the missing or stale references of the scenes given (default: every scene of this package). "
+        "A canonical scene gets its exact reference (with its conditioning mask) and its converged one, kept in "
+        "reference/images/canonical/NAME/; any other scene its exact one (--kind converged adds the one "
+        "statistical mode needs), kept in references/NAME/ beside the scene's file, or under "
+        "WHITTED_REFERENCE_STORE when that is set. A fresh reference is kept unless --force."))
     u.add_argument("scenes", nargs="*")
     u.add_argument("--force", action="store_true", help="also re-render fresh references")
     u.add_argument("--kind", choices=("exact", "converged"), action="append",
@@ -88,6 +94,10 @@ def main(argv=None, prog: str = "python -m reference") -> int:
     except KeyboardInterrupt:
         print("interrupted: references not yet rewritten keep their old files", file=sys.stderr)
         return 130
+    except OSError as exc:  # a read-only folder beside an author's scene, a full disk
+        print(f"{exc.filename or store.folder(sc)}: cannot write the references ({exc.strerror or exc}); "
+              "WHITTED_REFERENCE_STORE=DIR puts them elsewhere", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -207,9 +207,11 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         summary.update(mismatched_pixels=int(bad.sum()), mismatched_fraction=float(bad.mean()),
                        mismatched_well_conditioned=int(well_bad.sum()),
                        mismatched_ill_conditioned=int(ill_bad.sum()),
+                       mismatched_ill_conditioned_share=float(ill_bad.sum() / max(1, int(ill.sum()))),
                        differing_pixels=int(differs.sum()), differing_ill_conditioned=int((differs & ill).sum()),
                        ill_conditioned_pixels=int(ill.sum()), ill_conditioned_fraction=float(ill.mean()),
                        ill_conditioned_by_cause={c: int(getattr(cond, c).sum()) for c in ("offset", "edge", "cutoff")},
+                       smooth_pixels=int((cond.smooth & ~ill).sum()),
                        mismatched_on_edges=int((bad & edges).sum()))
         # Well-conditioned pixels must agree; the ill-conditioned ones (reference.conditioning) that do not
         # (a tracer's samples may follow different choices, a mix no single render shows) are counted and
@@ -218,10 +220,12 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         frac = float(well_bad.sum() / n_px)
         checks.append(Check("image", "mismatch_fraction", frac, t["max_mismatch_fraction"], "<=",
                             frac <= t["max_mismatch_fraction"]))
-        ill_frac = float(ill_bad.sum() / n_px)
-        checks.append(Check("image", "ill_conditioned_mismatch_fraction", ill_frac,
-                            t["max_ill_conditioned_mismatch_fraction"], "<=",
-                            ill_frac <= t["max_ill_conditioned_mismatch_fraction"]))
+        # A share of the mask, not of the image: the mask grows with the spp (more samples near an edge) and
+        # with what a scene shows through mirrors and glass, and so do the pixels a mix of choices moves.
+        ill_share = float(ill_bad.sum() / max(1, int(ill.sum())))
+        checks.append(Check("image", "ill_conditioned_mismatch_share", ill_share,
+                            t["max_ill_conditioned_mismatch_share"], "<=",
+                            ill_share <= t["max_ill_conditioned_mismatch_share"]))
         fail_map = well_bad
     else:
         n_ref = reference.converged_spp
@@ -240,7 +244,9 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         # The pixels the exact reference marks ill-conditioned depend on a choice a correct tracer may make
         # (reference/conditioning.py): their expected value does too (glass_prism with a t_min of 1e-4 along
         # the ray: the refracted light's mean moves by more than 1024 samples' noise). They are left out of
-        # the pass fractions and bias tests, as exact mode leaves them out of its agreement.
+        # the pass fractions and bias tests, as exact mode leaves them out of its agreement. The pixels that
+        # move smoothly with the offset (cond.smooth) stay in: their move (a few x 1e-4) is far below one
+        # pixel's noise at any spp the statistical mode runs at, and the bias tests allow for it (reach).
         # Only the choices count here (the ray-start rule, the cutoff): where on an edge a sample falls is
         # no choice for jittered samples, which land on an edge with probability 0.
         # So are the pixels where some of the converged reference's own samples have a ray that a t_min along
@@ -255,7 +261,8 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         # A region's mean may move by as much as those choices move its pixels at the exact centres, on
         # average (glass_prism with a fixed 1e-3 offset: the refracted light's mean by -1.0e-4, where the
         # choices move it by 4.8e-4 on average): the bias test asks only about the excess.
-        reach = {p: np.where(ill, np.maximum(-cond.below[p], cond.above[p]).mean(-1), 0.0)
+        moves = (ill | cond.smooth) if cond is not None else ill
+        reach = {p: np.where(moves, np.maximum(-cond.below[p], cond.above[p]).mean(-1), 0.0)
                  for p in cond.below} if cond is not None else {}
         summary.update(test=pt.test, alpha_pixel=pt.alpha_pixel, pass_fraction=pt.pass_fraction(gated_px),
                        failed_pixels=int((~pt.passed & gated_px).sum()), ill_conditioned_pixels=int(ill.sum()))
@@ -283,7 +290,9 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
             if not inner.any():
                 continue
             frac = float(fail_map[inner].mean())
-            rel = M.relative_mse(ref_img, img, mask=inner)
+            # judged by what lies beyond each pixel's range: a smooth pixel (reference.conditioning) moves
+            # legitimately inside it
+            rel = M.relative_mse(ref_img, cond.beyond("image", img, ref_img), mask=inner)
             entry["metrics"]["mismatch_fraction"] = frac
             entry["metrics"]["relative_mse_inner"] = rel
             if name != "image":
@@ -317,6 +326,8 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
             continue
         if c.component is not None and c.component in comp_fail:
             fm, e = comp_fail[c.component]
+        elif c.metric == "ill_conditioned_mismatch_share":  # its pixels are the mask's, outside their range
+            fm, e = bad & ill, err
         elif c.region in masks:
             fm, e = fail_map & masks[c.region], err
         else:
@@ -427,7 +438,7 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
             well_bad = bad & ~ill
             inner = support & ~ill
             frac = float(well_bad[inner].mean()) if inner.any() else 0.0
-            rel = M.relative_mse(ref, cand, mask=inner) if inner.any() else 0.0
+            rel = M.relative_mse(ref, reference.conditioning.beyond(c, cand, ref), mask=inner) if inner.any() else 0.0
             metrics.update(mismatch_fraction=frac, mismatched_well_conditioned=int(well_bad.sum()),
                            relative_mse_inner=rel)
             fail_maps[c] = (well_bad, err)
@@ -449,8 +460,8 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
                                   alpha=t["alpha"])
             fail_maps[c] = (~pt.passed & gated_support, err)
             cond = reference.conditioning
-            allow = float(np.where(ill, np.maximum(-cond.below[c], cond.above[c]).mean(-1), 0.0)[support].mean()) \
-                if cond is not None and c in cond.below else 0.0
+            allow = float(np.where(ill | cond.smooth, np.maximum(-cond.below[c], cond.above[c]).mean(-1),
+                                   0.0)[support].mean()) if cond is not None and c in cond.below else 0.0
             b = S.region_bias(cand, cand_var, ref, ref_var, support, allow)
             pf = pt.pass_fraction(gated_support) if gated_support.any() else 1.0
             metrics.update(pass_fraction=pf, bias=b.mean_difference, bias_z=b.z, bias_p=b.p)
@@ -495,13 +506,14 @@ REGION_COLOURS = {"reflection": (60, 120, 255), "refraction": (0, 210, 210), "sh
                   "lit_diffuse": (90, 200, 90), "edges": (255, 220, 0), "background": (40, 40, 40)}
 
 
-ILL_COLOURS = {"offset": (255, 150, 0), "edge": (0, 170, 255), "both": (200, 120, 255)}
+ILL_COLOURS = {"offset": (255, 150, 0), "edge": (0, 170, 255), "both": (200, 120, 255), "smooth": (120, 200, 120)}
 
 
 def write_artifacts(folder: Path, img, ref, fail_map, flip_map, masks, cond=None, mismatch=None) -> dict[str, str]:
     """Candidate, reference, difference (x16), FLIP, failing pixels and region masks, as EXR and PNG; in
     exact mode also the ill-conditioned layer (orange: offset-sensitive, blue: edge or tie, violet: both;
-    brighter where the candidate mismatches there)."""
+    green: moves smoothly with the offset, judged in its range, not masked; brighter where the candidate
+    mismatches there)."""
     from scenes.images import srgb_encode, write_exr, write_png
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -534,7 +546,8 @@ def write_artifacts(folder: Path, img, ref, fail_map, flip_map, masks, cond=None
     if cond is not None:
         layer = (srgb_encode(ref).mean(-1, keepdims=True) * 0.25).astype(np.uint8).repeat(3, -1)
         cause = cond.offset | cond.cutoff  # the cutoff's few pixels are drawn as offset-sensitive ones
-        for key, m in (("offset", cause & ~cond.edge), ("edge", cond.edge & ~cause), ("both", cause & cond.edge)):
+        for key, m in (("offset", cause & ~cond.edge), ("edge", cond.edge & ~cause), ("both", cause & cond.edge),
+                       ("smooth", cond.smooth & ~cond.ill)):
             c = np.array(ILL_COLOURS[key], np.float64)
             layer[m & ~mismatch] = (c * 0.45).astype(np.uint8)
             layer[m & mismatch] = c.astype(np.uint8)

@@ -33,10 +33,11 @@ VERSION = 3  # bump when the integrator's output changes: stored references reco
 # that choice:
 # - ("mitsuba", k): Mitsuba's rule with both epsilons scaled by k;
 # - ("normal", e): a fixed distance e along the normal, shadow rays not shortened;
-# - ("ray", e): the ray starts e along its own direction (a t_min of e), shadow rays stop e short.
+# - ("ray", e): the ray starts e along its own direction (a t_min of e), shadow rays stop e short;
+# - ("normal_rel", e), ("ray_rel", e): the same with e x max(1, |p|) (p the hit point): the relative rules.
 RAY_EPSILON = 2.0 ** -24 * 1500
 SHADOW_EPSILON = 10 * RAY_EPSILON
-RULES = ("mitsuba", "normal", "ray")
+RULES = ("mitsuba", "normal", "ray", "normal_rel", "ray_rel")
 MITSUBA_START = ("mitsuba", 1.0)
 # The ray tree's bounds, the tracer's own (tracer/src/geometry.h, SPEC.md): a reflected or refracted ray
 # whose weight (largest channel) is below MIN_WEIGHT is not traced, and a camera sample spawns at most
@@ -96,9 +97,11 @@ def _define(mi, dr):
             self.min_weight = MIN_WEIGHT
             self.shape_eta = []
             self.near_abs, self.near_rel = NEAR_T
+            self.components_only = False
 
         def configure(self, *, max_depth, background, ambient, n_lights, has_glass, shapes,
-                      ray_start=MITSUBA_START, min_weight=MIN_WEIGHT, shape_eta=(), near=NEAR_T):
+                      ray_start=MITSUBA_START, min_weight=MIN_WEIGHT, shape_eta=(), near=NEAR_T,
+                      components_only=False):
             self.max_depth = int(max_depth)
             self.background = mi.ScalarColor3f(*background)
             self.ambient = mi.ScalarColor3f(*ambient)
@@ -113,11 +116,19 @@ def _define(mi, dr):
             self.min_weight = float(min_weight)
             self.shape_eta = list(shape_eta)
             self.near_abs, self.near_rel = float(near[0]), float(near[1])
+            self.components_only = bool(components_only)
             return self
 
         def aov_names(self):
+            if self.components_only:
+                return list(COMPONENT_AOVS)
             return (["refl", "refr", "diffuse", "shape", "shape2", "near"] + [f"occ_{k}" for k in range(self.n_lights)]
                     + COMPONENT_AOVS)
+
+        def _outputs(self, aovs):
+            """The AOVs a render asked for: every one, or the components alone (the conditioning's renders:
+            a film of 12 channels develops in half the time of one of 20+)."""
+            return aovs[-len(COMPONENT_AOVS):] if self.components_only else aovs
 
         def _near(self, o, t):
             """Does a secondary ray from ``o`` meet its surface nearer than a t_min a tracer may choose?"""
@@ -134,23 +145,30 @@ def _define(mi, dr):
             which differ only in these values, share compiled kernels: most of a reference's first-run time
             was LLVM compiling one kernel set per value."""
             rule, size = self.ray_start
-            vals = {"size": size, "eps_size": RAY_EPSILON * size, "two_size": 2.0 * size,
+            vals = {"size": size, "eps_size": RAY_EPSILON * size,
                     "keep": 1.0 - (SHADOW_EPSILON * size if rule == "mitsuba" else 0.0), "min_weight": self.min_weight}
             if jit:
                 vals = {k: dr.opaque(mi.Float, v) for k, v in vals.items()}
             self._k = vals
             return vals
 
+        def _size(self, si):
+            """The rule's distance at ``si``: e, or e x max(1, |p|) for the relative rules."""
+            rule, _ = self.ray_start
+            if rule.endswith("_rel"):
+                return self._k["size"] * dr.maximum(1.0, dr.norm(si.p))
+            return mi.Float(self._k["size"])
+
         def _offset_p(self, si, d):
             rule, _ = self.ray_start
             k = self._k
-            if rule == "ray":
-                return dr.fma(d, k["size"], si.p)
+            if rule in ("ray", "ray_rel"):
+                return dr.fma(d, self._size(si), si.p)
             if rule == "mitsuba":
                 a = dr.abs(si.p)
                 mag = (1.0 + dr.maximum(dr.maximum(a.x, a.y), a.z)) * k["eps_size"]
             else:
-                mag = mi.Float(k["size"])
+                mag = self._size(si)
             return dr.fma(dr.mulsign(mag, dr.dot(si.n, d)), si.n, si.p)
 
         def _spawn(self, si, d):
@@ -165,11 +183,12 @@ def _define(mi, dr):
                 return si.spawn_ray_to(target)
             rule, _ = self.ray_start
             k = self._k
-            if rule == "ray":
+            if rule in ("ray", "ray_rel"):
                 to = target - si.p
                 dist = dr.norm(to)
                 d = to / dist
-                return mi.Ray3f(mi.Ray3f(dr.fma(d, k["size"], si.p), d), dr.maximum(dist - k["two_size"], 0.0))
+                size = self._size(si)
+                return mi.Ray3f(mi.Ray3f(dr.fma(d, size, si.p), d), dr.maximum(dist - 2.0 * size, 0.0))
             o = self._offset_p(si, target - si.p)
             d = target - o
             dist = dr.norm(d)
@@ -307,7 +326,7 @@ def _define(mi, dr):
                     mi.Float(dr.select(diffuse0, 1.0, 0.0)), shape0, shape0 * shape0, mi.Float(dr.select(out[20], 1.0, 0.0))]
             aovs += [mi.Float(dr.select(b, 1.0, 0.0)) for b in occ0]
             aovs += [mi.Float(c[ch]) for c in out[19] for ch in range(3)]
-            return L, aovs
+            return L, self._outputs(aovs)
 
         # ---- scalar: the lecture's recursion -------------------------------------------------------
         def _trace(self, scene, ray, depth, info, thr, rec=None, parent=-1, kind="camera", factor=None):
@@ -393,7 +412,7 @@ def _define(mi, dr):
             L = self._trace(scene, mi.Ray3f(ray), 0, info, mi.Spectrum(1.0), rec)
             aovs = [info["refl"], info["refr"], info["diffuse"], info["shape"], info["shape"] ** 2, info["near"]] + info["occ"]
             aovs += [float(c[ch]) for c in info["C"] for ch in range(3)]
-            return L, [mi.Float(a) for a in aovs]
+            return L, self._outputs([mi.Float(a) for a in aovs])
 
         def _index_of(self, shape):
             return [s.id() for s in self.shapes].index(shape.id())
@@ -431,7 +450,7 @@ def near_t(scene) -> tuple[float, float]:
     return (NEAR_T[0] if unit_scale(scene) else 0.0, NEAR_T[1])
 
 
-def make(scene, mi_scene, ray_start=MITSUBA_START, min_weight: float = MIN_WEIGHT):
+def make(scene, mi_scene, ray_start=MITSUBA_START, min_weight: float = MIN_WEIGHT, components_only: bool = False):
     """A configured Whitted integrator for ``scene`` (a scenes.Scene) and its loaded Mitsuba scene."""
     mi = mitsuba()
     import drjit as dr
@@ -443,5 +462,5 @@ def make(scene, mi_scene, ray_start=MITSUBA_START, min_weight: float = MIN_WEIGH
     return _classes[variant]().configure(
         max_depth=scene.render.max_depth, background=scene.render.background, ambient=scene.render.ambient,
         n_lights=len(scene.lights), has_glass=any(m.kind == "glass" for m in scene.materials.values()),
-        shapes=shapes, ray_start=ray_start, min_weight=min_weight, near=near_t(scene),
+        shapes=shapes, ray_start=ray_start, min_weight=min_weight, near=near_t(scene), components_only=components_only,
         shape_eta=[m.ior_inside / m.ior_outside if m.kind == "glass" else 1.0 for m in map(scene.material_of, scene.shapes)])

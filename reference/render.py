@@ -29,7 +29,7 @@ class MiRender:
 
 def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None = None, seed: int = 0,
                    ray_start=integrator.MITSUBA_START, min_weight: float = integrator.MIN_WEIGHT,
-                   shift: tuple[float, float] = (0.0, 0.0)) -> MiRender:
+                   shift: tuple[float, float] = (0.0, 0.0), aovs: bool = True) -> MiRender:
     """The Whitted-like integrator's image and AOVs. ``ray_start`` replaces Mitsuba's ray-start rule
     (integrator.RULES), ``min_weight`` the tree's weight cutoff (0: the tree is limited by max_depth alone),
     and ``shift`` moves every sample point by (dx, dy) pixels: perturbations for reference/conditioning.py."""
@@ -37,13 +37,18 @@ def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None 
     spp = spp or scene.render.spp
     pattern = pattern or scene.render.pattern
     mi_scene = translate.load(scene, pattern=pattern, spp=spp, seed=seed, shift=shift)
-    integ = integrator.make(scene, mi_scene, ray_start=ray_start, min_weight=min_weight)
+    integ = integrator.make(scene, mi_scene, ray_start=ray_start, min_weight=min_weight, components_only=not aovs)
     t0 = time.perf_counter()
     out = np.array(mi.render(mi_scene, integrator=integ, spp=spp, seed=seed), dtype=np.float32)
     seconds = time.perf_counter() - t0
     names = integ.aov_names()
     if out.shape[2] != 3 + len(names):
         raise RuntimeError(f"unexpected film channels: {out.shape[2]} for {3 + len(names)}")
+    if not aovs:  # the image and its components alone, as views of the film (the conditioning's many renders)
+        at = {n: 3 + i for i, n in enumerate(names)}
+        components = {c: out[..., at[f"{c}_R"]:at[f"{c}_R"] + 3] for c in COMPONENTS}
+        return MiRender(image=out[..., :3], components=components, seconds=seconds, variant=choose().variant,
+                        spp=spp, pattern=pattern, seed=seed)
     aovs = {n: np.ascontiguousarray(out[..., 3 + i]) for i, n in enumerate(names)}
     components = {c: np.stack([aovs.pop(f"{c}_{ch}") for ch in "RGB"], axis=-1) for c in COMPONENTS}
     return MiRender(image=np.ascontiguousarray(out[..., :3]), aovs=aovs, components=components, seconds=seconds,

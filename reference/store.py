@@ -1,9 +1,11 @@
-"""Stored references: ``reference/images/<set>/<scene>/`` with what made them.
+"""Stored references: ``reference/images/<set>/<scene>/`` with what made them (a scene outside this package:
+``references/<scene>/`` beside its file; ``folder``).
 
 - ``exact.exr``: the Whitted-like integrator on the scene's own deterministic sub-pixel centres (the
   tracer's points), RGB plus the region AOVs as extra channels.
-- ``converged.exr``: the mean of 64 independent jittered passes of 16 spp (1024 spp), with ``mvar_R/G/B``:
-  the variance of that mean (from the spread of the passes, 63 degrees of freedom), and ``var_R/G/B``:
+- ``converged.exr``: the mean of 64 independent jittered passes of 16 spp (1024 spp; 16 passes, 256 spp,
+  for a scene outside this package: ``converged_passes``), with ``mvar_R/G/B``: the variance of that mean
+  (from the spread of the passes, passes - 1 degrees of freedom), and ``var_R/G/B``:
   the per-sample variance of plain independent sampling, from 64 one-sample passes. An N-sample estimate
   by any sampler at least as good as independent sampling has a variance of at most var / N; stratified
   passes cannot give that number (stratification helps more as spp grows).
@@ -42,7 +44,8 @@ from .render import render_whitted
 STORE = Path(__file__).resolve().parent / "images"
 TRANSLATOR_VERSION = 2  # bump when translate.py changes what Mitsuba renders
 STORE_FORMAT = 5  # bump when the files' layout or channels change (or what conditioning.exr marks)
-CONVERGED_PASSES = 64
+CONVERGED_PASSES = 64  # this package's canonical scenes: the speed-accuracy sweeps measure errors to 1024 spp
+AUTHOR_PASSES = 16  # any other scene: what its statistical gate needs (converged_passes)
 CONVERGED_SPP_PER_PASS = 16
 IID_PASSES = 64
 KINDS = ("exact", "converged")
@@ -66,7 +69,14 @@ def store_root() -> Path:
 
 
 def folder(scene: Scene) -> Path:
-    return store_root() / scene_key(scene.path)
+    """Where a scene's references live: ``reference/images/<set>/<name>/`` for the scenes of this package,
+    ``references/<name>/`` beside the scene file for any other (an author's own folder: the references
+    travel and are committed with the scene; nothing is written into the installed package), and
+    ``$WHITTED_REFERENCE_STORE/<key>/`` for every scene when that is set."""
+    path = Path(scene.path).resolve()
+    if os.environ.get("WHITTED_REFERENCE_STORE") or path.is_relative_to(scenes.ROOT):
+        return store_root() / scene_key(path)
+    return path.parent / "references" / path.stem
 
 
 def image_path(scene: Scene, meta: dict, kind: str) -> Path:
@@ -211,6 +221,17 @@ def _versions() -> dict:
             "variant_reason": c.reason, "python": platform.python_version(), "machine": platform.machine()}
 
 
+def converged_passes(scene: Scene) -> int:
+    """Passes of the converged reference. The canonical scenes take 64 (1024 spp): the report's speed-accuracy
+    sweeps measure a tracer's error down to 64 spp and the bench's further, and the reference's own noise
+    must stay below that. Another scene is gated statistically at 16 spp (gate.toml), where the Welch test
+    adds the reference's variance of its mean to the candidate's: at 16 passes (256 spp) that is 1/16 of the
+    candidate's, so the test's spread is at most sqrt(1 + 1/16) = 1.03 x what a noiseless reference would
+    give, at a quarter of the time."""
+    canonical = Path(scene.path).resolve().parent == scenes.CANONICAL_DIR
+    return CONVERGED_PASSES if canonical else AUTHOR_PASSES
+
+
 def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CONVERGED_SPP_PER_PASS,
                      iid_passes: int = IID_PASSES, seed0: int = 1000, progress=None):
     """Mean of independent jittered passes, the variance of that mean, and the i.i.d. per-sample variance,
@@ -245,8 +266,32 @@ def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CO
         var = {k: np.maximum(0.0, s2[k] - s1[k] * mean[k]) / (n_passes - 1) for k in keys}  # ddof = 1
         return mean, var
 
+    def iid_variance(n, seed):
+        """The per-sample variance from n = m x m samples a pixel, in one render: a film m times wider and
+        higher at one jittered sample a pixel, each pixel's m x m block its n samples. A point drawn in a
+        random one of the blocks is uniform over the pixel, so their spread (ddof = 1) estimates the i.i.d.
+        variance; their stratification can only raise that estimate (by at most n / (n - 1)). One render
+        instead of n: most of the time of n one-sample renders was their setting up."""
+        nonlocal seconds
+        import dataclasses
+        import math
+        m = math.isqrt(n)
+        h, w = scene.camera.height, scene.camera.width
+        if m * m != n or h * w * n > 16_000_000:  # a big film: the passes, one render each
+            return moments(n, 1, seed)[1]
+        big = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=w * m, height=h * m))
+        r = render_whitted(big, spp=1, pattern="jittered", seed=seed, aovs=False)
+        seconds += r.seconds
+        out = {}
+        for k, a in planes(r).items():
+            a = np.asarray(a, np.float64).reshape(h, m, w, m, 3)
+            out[k] = ((a - a.mean((1, 3), keepdims=True)) ** 2).sum((1, 3)) / (n - 1)
+        if progress:
+            progress(total, total)
+        return out
+
     mean, pass_var = moments(passes, spp, seed0)
-    _, single_var = moments(iid_passes, 1, seed0 + passes)  # one independent sample per pixel per pass
+    single_var = iid_variance(iid_passes, seed0 + passes)  # independent samples, 64 a pixel
     # 64 single samples can all miss a small bright feature; stratified 16-spp passes cannot have more
     # variance than independent ones, so 16 x their spread bounds the i.i.d. variance from below too.
     sample_var = {k: np.maximum(single_var[k], pass_var[k] * spp).astype(np.float32) for k in keys}
@@ -308,7 +353,7 @@ def _render_set(scene: Scene, kinds, images: dict, d: Path, progress) -> None:
         images["conditioning"] = {**info, "seconds": time.perf_counter() - t1,
                                   **_store_image(d, "conditioning", cond.write)}
     if "converged" in kinds:
-        mean, mean_var, var, info = render_converged(scene, progress=progress)
+        mean, mean_var, var, info = render_converged(scene, passes=converged_passes(scene), progress=progress)
         extra = {f"var_{c}": var["image"][..., i] for i, c in enumerate("RGB")}
         extra["near"] = mean["near"]
         extra.update({f"mvar_{c}": mean_var["image"][..., i] for i, c in enumerate("RGB")})

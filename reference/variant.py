@@ -40,7 +40,10 @@ def find_llvm() -> tuple[str | None, str]:
         note = f"DRJIT_LIBLLVM_PATH={env} {why}; "
     else:
         note = ""
-    found = sorted({p for pat in _SEARCH for p in glob.glob(pat)}, key=lambda p: -(_llvm_major(p) or 0))
+    # one name per library file (libLLVM-19.so is a link to libLLVM.so.19.1): its real path, in a fixed order,
+    # so that the reason recorded in a reference's meta.json is the same from run to run
+    found = sorted({os.path.realpath(p) for pat in _SEARCH for p in glob.glob(pat)},
+                   key=lambda p: (-(_llvm_major(p) or 0), p))
     for p in found:
         if (_llvm_major(p) or 0) >= 16:
             return p, note + f"found {p}"

@@ -23,6 +23,8 @@ another tracer:
 
 one camera sample's ray tree:
   {explain} SCENE X Y [--sample I] [--tree-cmd CMD]   ({explain} --help)
+a scene's framing, before its reference is made (a PNG of its regions, lights and camera):
+  {preview} SCENE [-o PNG]
 
 exit codes: 0 every check passed, 1 a check failed (or the tracer failed on a scene), 2 a usage or set-up
 error, 130 interrupted (the earlier report is left as it was)."""
@@ -33,10 +35,14 @@ def main(argv=None, prog: str = "python -m reports") -> int:
     if argv[:1] == ["explain"]:  # python -m reports explain SCENE X Y (reports/explain.py)
         from . import explain
         return explain.main(argv[1:], prog=f"{prog} explain")
+    if argv[:1] == ["preview"]:  # python -m reports preview SCENE (reports/preview.py)
+        from . import preview
+        return preview.main(argv[1:], prog=f"{prog} preview")
     from .quick import SPPS
     explain_prog = "whitted explain" if prog.startswith("whitted") else f"{prog} explain"
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0],
-                                 epilog=EPILOG.replace("{explain}", explain_prog),
+                                 epilog=EPILOG.replace("{explain}", explain_prog).replace(
+                                     "{preview}", "whitted preview" if prog.startswith("whitted") else f"{prog} preview"),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scenes", nargs="*", help="scene files (default: every canonical scene)")
     ap.add_argument("--out", default=str(Path("out") / "report"),
@@ -112,6 +118,15 @@ def main(argv=None, prog: str = "python -m reports") -> int:
     missing = [p for p in paths if not p.is_file()]
     if missing:
         print(f"{missing[0]}: file does not exist", file=sys.stderr)
+        return 2
+    bad = []
+    for p in paths:  # an invalid scene is a set-up error: every problem of every file, then exit 2
+        try:
+            scenes.load(p)
+        except scenes.SceneError as exc:
+            bad.append(str(exc))
+    if bad:
+        print("\n".join(bad), file=sys.stderr)
         return 2
     out = Path(args.out)
     if args.junit_xml and Path(args.junit_xml).is_dir():

@@ -14,6 +14,8 @@ COMMANDS = {
     "explain": ("one camera sample's ray tree, the tracer's and the reference's side by side",
                 "python -m reports explain"),
     "render": ("render a scene with the built-in tracer to a linear EXR", "python -m tracer render"),
+    "preview": ("a quick PNG of a scene's effect regions, lights and camera, for framing it",
+                "python -m reports preview"),
     "check": ("validate scene files against the format (scenes/SPEC.md)", "python -m scenes check"),
     "export": ("write a scene as JSON for your tracer (--json) and/or as a Mitsuba 3 XML scene (--mitsuba-xml)",
                "python -m scenes export / python -m reference xml"),
@@ -36,8 +38,32 @@ def usage() -> str:
     return "\n".join(lines)
 
 
+def other_checkout(cwd=None):
+    """The checkout of this project that the current folder is in, when it is not the one being run (a
+    second clone used with the first one's .venv: its editable install imports the first clone's files,
+    whatever PYTHONPATH says), else None."""
+    from pathlib import Path
+    import scenes
+    here = Path(cwd or Path.cwd()).resolve()
+    running = scenes.ROOT.parent.resolve()
+    for d in (here, *here.parents):
+        pp = d / "pyproject.toml"
+        if pp.is_file():
+            try:
+                named = 'name = "whitted-suite"' in pp.read_text(errors="replace")
+            except OSError:
+                return None
+            return d if named and d != running else None
+    return None
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    other = other_checkout()
+    if other is not None:
+        import scenes
+        print(f"{PROG}: note: {other} is another checkout of this suite; this command runs the one installed from "
+              f"{scenes.ROOT.parent} (run `make build` in {other} for its own .venv)", file=sys.stderr)
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(usage())
         return 0 if argv else 2
@@ -72,6 +98,9 @@ def _run(cmd: str, rest: list[str]) -> int:
     if cmd == "explain":
         from reports.explain import main as explain_main
         return explain_main(rest, prog=prog)
+    if cmd == "preview":
+        from reports.preview import main as preview_main
+        return preview_main(rest, prog=prog)
     if cmd == "render":
         from tracer.__main__ import main as tracer_main
         return tracer_main(["render", *rest], prog=PROG)

@@ -13,12 +13,29 @@ from . import check
 from .schema import schema
 
 
+CHECK_HELP = """Checks scene files against the format (scenes/SPEC.md) without rendering anything. One line per
+problem, FILE:LINE: error|warning: KEY: MESSAGE, every problem of a file at once. It checks:
+
+  the file       TOML syntax, the format version, no key it does not know (with a "did you mean")
+  each value     its type, its range (sizes, spp, depth, colours non-negative and finite), required keys
+  the camera     look_at differs from eye, up is not along the view, the image size within the limits
+  the sampling   spp a perfect square for the centres pattern
+  materials      each one a shape uses exists (with a "did you mean"), each defined one is used (warning)
+  shapes         radii and sizes > 0, a rectangle's u_axis not along its normal
+  meshes         the file inside the scene's folder, readable PLY or OBJ, face indices in range (with the
+                 face and its line), not every triangle degenerate, the triangle limit; a closed glass mesh
+                 wound inside out (warning)
+  lights         a light or an ambient term (warning: it renders black)
+  the work       the scene's worst-case ray count within the limit (1e11 rays)
+
+Exit 0 when no problem is an error (warnings are printed), 1 when one is."""
+
+
 def main(argv=None, prog: str = "python -m scenes") -> int:
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    c = sub.add_parser("check", help="validate scene files", description="Checks scene files against the format "
-                       "(scenes/SPEC.md): one line per problem, naming the file, line and key, with a suggestion. "
-                       "Exit 0 when none is an error, 1 when one is.")
+    c = sub.add_parser("check", help="validate scene files", formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description=CHECK_HELP)
     c.add_argument("files", nargs="+", metavar="FILE", help="scene files (TOML)")
     sc = sub.add_parser("schema", help="print the JSON Schema of the format")
     sc.add_argument("--export", action="store_true", help="the schema of the JSON export instead")

@@ -6,6 +6,7 @@ the loader collects them all and raises one ``SceneError``. Nothing but ``SceneE
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import json
 import math
@@ -350,6 +351,27 @@ def _mesh(ctx: _Ctx, key: str, t: dict, folder: Path | None) -> Mesh | None:
     return Mesh(material=t["material"], vertices=verts, faces=faces, source=source)
 
 
+def _check_winding(ctx: _Ctx, key: str, mesh: Mesh) -> None:
+    """A closed glass mesh (every edge shared by two triangles, once in each direction) whose signed volume
+    is negative is wound inside out: its normals point inward, so every ray that enters it is taken to
+    leave, and it renders as a different object. Warned, not refused: the file may mean it."""
+    f = np.asarray(mesh.faces, np.int64)
+    v = np.asarray(mesh.vertices, np.float64)
+    edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    n = len(v)
+    fwd = np.sort(edges[:, 0] * n + edges[:, 1])
+    rev = np.sort(edges[:, 1] * n + edges[:, 0])
+    if len(np.unique(fwd)) != len(fwd) or not np.array_equal(fwd, rev):
+        return  # open, or not consistently wound: no inside to speak of
+    c = v.mean(0)  # about the centroid: the sum is exact for any origin, and better conditioned here
+    a, b, d = v[f[:, 0]] - c, v[f[:, 1]] - c, v[f[:, 2]] - c
+    volume = float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0)
+    if volume < 0:
+        ctx.warn(f"{key}.{'file' if mesh.source != 'inline' else 'faces'}",
+                 f"this closed glass mesh is wound inside out (signed volume {volume:.3g}): its normals point "
+                 "inward, so rays that enter it are taken to leave; reverse each face's vertex order")
+
+
 def _shape(ctx: _Ctx, key: str, kind: str, t: dict, folder: Path | None):
     if kind == "sphere":
         return Sphere(material=t["material"], center=t["center"], radius=t["radius"])
@@ -441,6 +463,8 @@ def _parse(text: str, file: str, folder: Path | None) -> tuple[Scene | None, lis
     n_tri = 0
     for i, rs in enumerate(raw_shapes):
         key = f"shapes[{i}]"
+        if isinstance(rs, dict) and isinstance(rs.get("material"), str):
+            used.add(rs["material"])  # even when the shape itself is invalid: its material is not unused
         r = _typed(ctx, key, rs, FD.SHAPES)
         if not r:
             continue
@@ -448,8 +472,10 @@ def _parse(text: str, file: str, folder: Path | None) -> tuple[Scene | None, lis
         mat = t["material"]
         used.add(mat)
         if mat not in raw_mats:
-            ctx.error(f"{key}.material", f"material {mat!r} does not exist"
-                      + (f" (defined: {', '.join(sorted(raw_mats))})" if raw_mats else ""))
+            near = difflib.get_close_matches(mat, list(raw_mats), n=1, cutoff=0.6)
+            hint = ([f"did you mean {near[0]!r}?"] if near else []) + \
+                ([f"defined: {', '.join(sorted(raw_mats))}"] if raw_mats else [])
+            ctx.error(f"{key}.material", f"material {mat!r} does not exist" + (f" ({' '.join(hint)})" if hint else ""))
             continue
         if isinstance(materials.get(mat), Checker) and kind != "rectangle":
             ctx.error(f"{key}.material", f"checker material {mat!r} can only be used on rectangles")
@@ -457,6 +483,8 @@ def _parse(text: str, file: str, folder: Path | None) -> tuple[Scene | None, lis
         s = _shape(ctx, key, kind, t, folder)
         if s is not None:
             if isinstance(s, Mesh):
+                if isinstance(materials.get(mat), Glass):
+                    _check_winding(ctx, key, s)
                 n_tri += len(s.faces)
                 if n_tri > FD.MAX_TRIANGLES:
                     ctx.error(key, f"the scene has more than {FD.MAX_TRIANGLES} triangles")

@@ -70,12 +70,19 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         if name == "face" and [p[1] for p in props].count("list") != 1:
             raise MeshReadError("the PLY face element needs exactly one list property (vertex_indices)")
     verts, faces, triangles = None, [], None
+    face_lines = None  # ASCII: each face's line in the file
     if fmt == "ascii":
-        tokens = body.split()
+        tokens, token_line = [], []
+        first = len(header) + 2  # the body's first line: after the header and its end_header line
+        for i, text in enumerate(body.split(b"\n")):
+            tok = text.split()
+            tokens += tok
+            token_line += [first + i] * len(tok)
         pos = 0
         for name, count, props in elements:
-            rows = []
+            rows, lines = [], []
             for _ in range(count):
+                lines.append(token_line[pos] if pos < len(token_line) else None)
                 row = []
                 for pname, pkind, _, _ in props:
                     if pkind == "list":
@@ -90,6 +97,7 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
             elif name == "face":
                 li = [p[1] for p in props].index("list")
                 faces = [r[li] for r in rows]
+                face_lines = lines
     else:
         endian = "<" if fmt == "binary_little_endian" else ">"
         off = 0
@@ -132,6 +140,22 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
                     faces = [r[[p[1] for p in props].index("list")] for r in rows]
     if verts is None:
         raise MeshReadError("PLY file has no vertex element with x, y, z")
+    n = len(verts)
+    if triangles is not None:
+        bad = np.nonzero(((triangles < 0) | (triangles >= n)).any(1))[0]
+        if len(bad):
+            k = int(bad[0])
+            i = next(int(v) for v in triangles[k] if not 0 <= v < n)
+            raise MeshReadError(f"face {k}: vertex index {_count(i)} is out of range ({n} vertices)")
+    else:
+        for k, f in enumerate(faces):
+            for v in f:
+                if not 0 <= v < n:
+                    line = f"line {face_lines[k]}: " if face_lines and face_lines[k] else ""
+                    raise MeshReadError(f"{line}face {k}: vertex index {_count(int(v))} is out of range ({n} vertices)")
+            if len(f) < 3:
+                line = f"line {face_lines[k]}: " if face_lines and face_lines[k] else ""
+                raise MeshReadError(f"{line}face {k}: a face needs 3 or more vertices (got {len(f)})")
     return verts, (triangles if triangles is not None else _fan(faces))
 
 
@@ -147,7 +171,7 @@ def read_obj(text: str) -> tuple[np.ndarray, np.ndarray]:
             continue
         if tok[0] == "v":
             if len(tok) < 4:
-                raise MeshReadError(f"OBJ line {lineno}: a vertex needs x y z")
+                raise MeshReadError(f"line {lineno}: a vertex needs x y z")
             verts.append([float(t) for t in tok[1:4]])
             if len(verts) > MAX_VERTICES:
                 raise MeshReadError(f"OBJ file has more than {MAX_VERTICES} vertices")
@@ -156,11 +180,11 @@ def read_obj(text: str) -> tuple[np.ndarray, np.ndarray]:
             for t in tok[1:]:
                 i = int(t.split("/")[0])
                 if i == 0 or abs(i) > len(verts):
-                    raise MeshReadError(f"OBJ line {lineno}: vertex index {_count(i)} is out of range "
-                                        f"({len(verts)} vertices so far)")
+                    raise MeshReadError(f"line {lineno}: face {len(polys)}: vertex index {_count(i)} is out of "
+                                        f"range ({len(verts)} vertices so far)")
                 idx.append(i - 1 if i > 0 else len(verts) + i)
             if len(idx) < 3:
-                raise MeshReadError(f"OBJ line {lineno}: a face needs 3 or more vertices")
+                raise MeshReadError(f"line {lineno}: face {len(polys)}: a face needs 3 or more vertices")
             polys.append(idx)
     return np.asarray(verts, dtype=np.float64).reshape(-1, 3), _fan(polys)
 

@@ -26,12 +26,12 @@ def test_main_job_prints_a_summary_and_exits_by_verdict(tmp_path):
 
 
 @pytest.mark.slow
-def test_main_job_with_a_broken_scene_fails_with_its_message(tmp_path):
+def test_main_job_with_a_broken_scene_is_a_setup_error_with_its_message(tmp_path):
     bad = tmp_path / "broken.toml"
     bad.write_text((ROOT / "scenes/canonical/hard_shadow.toml").read_text().replace("radius = 0.6", "radius = -0.6"))
     r = run("-m", "reports", bad, "--out", tmp_path / "report", "--path-spp", "0", "--no-sweeps")
-    assert r.returncode == 1
-    assert "shapes[1].radius" in r.stdout and "Traceback" not in r.stdout + r.stderr
+    assert r.returncode == 2
+    assert "shapes[1].radius" in r.stderr and "Traceback" not in r.stdout + r.stderr
     r = run("-m", "reports", tmp_path / "missing.toml", "--out", tmp_path / "report2")
     assert r.returncode == 2 and "does not exist" in r.stderr
 

@@ -60,6 +60,8 @@ VARIANTS = {
     "no-cutoff": "--min-weight 0",  # the ray tree limited by max_depth alone
     "offset-1e-3": "--offset 1e-3 --offset-rule fixed",
     "offset-1e-5": "--offset 1e-5 --offset-rule fixed",
+    "offset-1e-3-relative": "--offset 1e-3",  # 1e-3 x max(1, |p|) along the normal: the widest the spec accepts
+    "tmin-1e-3-relative": "--offset 1e-3 --offset-along ray --shadow-end short",
     "tmin-1e-3": "--offset 1e-3 --offset-rule fixed --offset-along ray --shadow-end short",  # a t_min of 0.001
     "tmin-relative": "--offset-along ray",
     "shadow-short": "--shadow-end short",
@@ -111,6 +113,11 @@ NUMPY_FAULTS = [
     ("shadow_offset", "two_lights", "exact", "shadow", {"direct"}),
     ("no_shadows", "hard_shadow", "statistical", "shadow", {"direct"}),
     ("eta_inverted", "glass_sphere", "statistical", "refraction", {"reflection", "refraction"}),
+    # confined to pixels the old conditioning mask covered wholesale (a glass rim at grazing incidence, the
+    # critical angle inside the glass, a contact shadow): each is judged in its range now
+    ("fresnel_grazing_clamp", "glass_sphere", "exact", "image", set()),  # 0.1 px of the rim: in the mask only
+    ("tir_near_critical", "glass_sphere", "exact", "refraction", {"refraction"}),
+    ("shadow_near_ignored", "mesh_knot", "exact", "shadow", {"direct"}),
 ]
 
 
@@ -258,6 +265,17 @@ def test_bad_tracers_fail_their_scenes_and_the_report_is_still_written(tmp_path)
         assert "tracer-error" in page
         suite = ET.parse(tmp_path / "j.xml").getroot()
         assert suite.get("errors") == "2"
+
+
+def test_an_invalid_scene_is_a_setup_error_named_before_anything_runs(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((ROOT / "scenes/canonical/hard_shadow.toml").read_text().replace("radius", "raduis", 1))
+    r = subprocess.run([PY, "-m", "reports", str(ROOT / "scenes/canonical/mirror_sphere.toml"), str(bad),
+                        "--out", str(tmp_path / "r"), "--no-sweeps"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2, r.stdout[-1000:] + r.stderr
+    assert f"{bad}:" in r.stderr and "raduis: unknown key (did you mean 'radius'?)" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "r").exists()  # nothing rendered, nothing written
 
 
 @pytest.mark.parametrize("args,message", [

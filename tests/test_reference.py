@@ -159,6 +159,7 @@ def test_every_stored_conditioning_mask_is_within_its_cap(path):
     if path in scenes.canonical():
         ref = store.load(s)
         out = cond.offset | cond.cutoff | (ref.converged_near > 0)
+        cap = gate.thresholds(s.name, "statistical")["max_left_out_fraction"]
         assert out.mean() <= cap, f"{s.name}: statistical mode leaves out {out.mean():.2%} of the image, cap {cap:.0%}"
 
 
@@ -264,3 +265,44 @@ def test_path_integrator_renders_on_request(mi_variant):
     assert p.image.shape == w.image.shape and np.isfinite(p.image).all()
     # Indirect light: the path tracer is brighter, most of all inside the shadow.
     assert p.image.mean() > w.image.mean()
+
+
+# ---- the conditioning mask, sample by sample -------------------------------------------------------------
+
+def test_two_samples_that_jump_apart_under_one_offset_leave_their_pixel_ill_conditioned(mi_variant):
+    """whitted_1980 (84, 83): at Mitsuba's offsets x 10 one sample jumps by +3.52e-3 in green and another by
+    -3.59e-3, and the pixel's sum moves by 4e-5 (under the tolerance); at x 6 to 8 only the first has jumped.
+    A per-pixel probe saw nothing there, and a tracer with an offset of 1e-3 x max(1, |p|) failed the pixel.
+    Sample by sample the pixel is ill-conditioned, and its range (the sum of its samples' ranges) holds the
+    value at x 7."""
+    s = scenes.load(ROOT / "scenes/canonical/whitted_1980.toml")
+    ref = store.load(s, kinds=("exact",))
+    c = ref.conditioning
+    x, y = 84, 83
+    assert c.ill[y, x] and c.offset[y, x]
+    seven = render_whitted(s, ray_start=("mitsuba", 7.0)).image[y, x].astype(np.float64)
+    d = seven - ref.exact[y, x]
+    assert d[1] > 3e-3  # the jump itself, far beyond the tolerance (1.5e-4)
+    tol = 1e-4 + 1e-3 * np.abs(ref.exact[y, x])
+    assert (d >= c.below["image"][y, x] - tol).all() and (d <= c.above["image"][y, x] + tol).all()
+
+
+def test_a_pixel_that_moves_in_proportion_to_the_offset_is_judged_in_its_range_not_masked(mi_variant):
+    """cornell_box's smooth pixels (a mirror or glass showing a gradient) are not ill-conditioned: the value
+    an offset between the probed ones gives (Mitsuba's x 3) lies in each one's range, and a value moved twice
+    as far as the range reaches fails the gate as a well-conditioned mismatch."""
+    s = scenes.load(ROOT / "scenes/canonical/cornell_box.toml")
+    ref = store.load(s, kinds=("exact",))
+    c = ref.conditioning
+    smooth = c.smooth & ~c.ill
+    assert smooth.mean() > 0.02  # most of what the old mask covered there
+    three = render_whitted(s, ray_start=("mitsuba", 3.0)).image.astype(np.float64)
+    assert not c.outside("image", three, ref.exact, 1e-4, 1e-3)[smooth].any()
+    ys, xs = np.nonzero(smooth & (np.abs(c.above["image"]).max(-1) + np.abs(c.below["image"]).max(-1) > 5e-4))
+    y, x = ys[0], xs[0]
+    wrong = ref.exact.copy()
+    span = np.maximum(-c.below["image"][y, x], c.above["image"][y, x])
+    wrong[y, x] = ref.exact[y, x] + 2 * span + 2 * (1e-4 + 1e-3 * np.abs(ref.exact[y, x]))
+    v = gate.evaluate(s, gate.Candidate(image=wrong), ref, mode="exact")
+    assert not v.passed and v.summary["mismatched_well_conditioned"] == 1
+    assert any(ch.metric == "mismatch_fraction" and ch.region == "image" and not ch.passed for ch in v.checks)

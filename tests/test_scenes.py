@@ -341,3 +341,71 @@ def test_fuzz_structure_never_raises_anything_but_scene_error():
         except scenes.SceneError:
             pass
     check()
+
+
+# ---- authoring checks: each message says where and what, and only what is true -------------------------
+
+def test_a_misspelt_material_gets_a_did_you_mean():
+    with pytest.raises(scenes.SceneError) as info:
+        scenes.loads(sub('material = "white"', 'material = "whit"'))
+    (p,) = [p for p in info.value.problems if p.key == "shapes[0].material"]
+    assert "did you mean 'white'?" in p.message and "defined: white" in p.message
+    with pytest.raises(scenes.SceneError) as info:  # nothing near: the defined names alone
+        scenes.loads(sub('material = "white"', 'material = "zzz"'))
+    assert "did you mean" not in str(info.value) and "defined: white" in str(info.value)
+
+
+def test_a_misspelt_shape_key_does_not_call_its_material_unused():
+    with pytest.raises(scenes.SceneError) as info:
+        scenes.loads(sub("radius = 0.5", "raduis = 0.5"))
+    keys = [p.key for p in info.value.problems]
+    assert "shapes[0].raduis" in keys and "shapes[0].radius" in keys
+    assert not any(k.startswith("materials.") for k in keys), info.value.problems
+
+
+@pytest.mark.parametrize("name,text,words", [
+    ("f.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+     "element face 2\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 1 7\n",
+     "line 14: face 1: vertex index 7 is out of range (3 vertices)"),
+    ("f.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n\nf 1 2 9\n",
+     "line 6: face 1: vertex index 9 is out of range"),
+    ("g.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+     "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n2 0 1\n",
+     "line 13: face 0: a face needs 3 or more vertices"),
+])
+def test_mesh_face_errors_name_the_face_and_its_line(tmp_path, name, text, words):
+    (tmp_path / name).write_text(text)
+    with pytest.raises(scenes.SceneError) as info:
+        scenes.load(_mesh_scene(tmp_path, f'file = "{name}"'))
+    assert any(p.key == "shapes[1].file" and words in p.message for p in info.value.problems), info.value
+
+
+def test_a_binary_ply_face_out_of_range_names_the_face(tmp_path):
+    write_ply(tmp_path / "b.ply", np.eye(3), np.array([[0, 1, 2], [2, 1, 0], [0, 1, 5]]))
+    with pytest.raises(scenes.SceneError, match="face 2: vertex index 5 is out of range"):
+        scenes.load(_mesh_scene(tmp_path, 'file = "b.ply"'))
+
+
+TET_V = "[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]"
+
+
+@pytest.mark.parametrize("faces,material,warned", [
+    ("[[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]", "glass", False),  # outward: positive volume
+    ("[[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]]", "glass", True),  # inside out
+    ("[[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]]", "white", False),  # a diffuse mesh has no inside
+    ("[[0, 1, 2], [0, 3, 1], [0, 2, 3]]", "glass", False),  # open: no volume to speak of
+])
+def test_a_closed_glass_mesh_wound_inside_out_is_warned(faces, material, warned):
+    s = scenes.loads(BASE + '[materials.glass]\ntype = "glass"\nior_inside = 1.5\n'
+                     f'[[shapes]]\ntype = "mesh"\nmaterial = "{material}"\nvertices = {TET_V}\nfaces = {faces}\n')
+    got = [w for w in s.warnings if w.key == "shapes[1].faces"]
+    assert bool(got) == warned, s.warnings
+    if warned:
+        assert "inside out" in got[0].message and "signed volume -0.167" in got[0].message
+
+
+def test_check_help_says_what_it_checks():
+    r = subprocess.run([sys.executable, "-m", "scenes", "check", "--help"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0
+    for words in ("did you mean", "face indices in range", "inside out", "perfect square", "1e11 rays"):
+        assert words in r.stdout, words

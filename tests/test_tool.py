@@ -128,3 +128,104 @@ def test_the_fixture_gates_an_image_and_fails_with_the_diagnosis(whitted):
         whitted.scene("nope")
     with pytest.raises(pytest.fail.Exception, match="hard_shadow"):
         whitted.check(scene, bad.image[:10])
+
+
+# ---- an author's own scene, in the author's own folder ---------------------------------------------------
+
+AUTHOR_SCENE = """# Checks: a glass sphere on a mirror, two coloured lights (an author's scene, outside this package)
+format = 1
+[camera]
+eye = [0.0, 1.5, 5.0]
+look_at = [0.0, 0.8, 0.0]
+fov_y = 40.0
+width = 80
+height = 60
+[render]
+max_depth = 6
+spp = 4
+background = [0.1, 0.1, 0.15]
+[[lights]]
+type = "point"
+position = [-2.5, 4.0, 3.0]
+intensity = [40.0, 20.0, 10.0]
+[[lights]]
+type = "point"
+position = [2.5, 3.0, 2.0]
+intensity = [10.0, 20.0, 40.0]
+[materials.mirror]
+type = "mirror"
+reflectance = [0.9, 0.9, 0.9]
+[materials.glass]
+type = "glass"
+ior_inside = 1.5
+[[shapes]]
+type = "rectangle"
+material = "mirror"
+center = [0.0, 0.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+u_axis = [1.0, 0.0, 0.0]
+size = [8.0, 8.0]
+[[shapes]]
+type = "sphere"
+material = "glass"
+center = [0.0, 0.8, 0.0]
+radius = 0.8
+"""
+
+
+@pytest.mark.slow
+def test_an_authors_scene_keeps_its_references_beside_it_and_is_gated_from_there(tmp_path):
+    folder = tmp_path / "my_scenes"
+    folder.mkdir()
+    scene = folder / "glass_on_mirror.toml"
+    scene.write_text(AUTHOR_SCENE)
+    env = {"WHITTED_REFERENCE_STORE": "", "WHITTED_CACHE": str(tmp_path / "cache")}
+    package_store = sorted(p.name for p in (ROOT / "reference/images").iterdir())
+    r = run_whitted("references", "status", scene, cwd=tmp_path, env=env)
+    assert r.returncode == 1 and "missing" in r.stdout
+    r = run_whitted("references", "update", "--kind", "exact", "--kind", "converged", scene, cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    meta = json.loads((folder / "references/glass_on_mirror/meta.json").read_text())
+    assert set(meta["images"]) == {"exact", "conditioning", "converged"}
+    assert meta["images"]["converged"]["passes"] == 16  # the gate's need, not the canonical scenes' 64
+    assert sorted(p.name for p in (ROOT / "reference/images").iterdir()) == package_store  # nothing written there
+    assert run_whitted("references", "status", scene, cwd=tmp_path, env=env).returncode == 0
+    for spp in ("4", "16"):  # its own spp, and 4 x 4 centres (an on-demand reference), default thresholds
+        r = run_whitted("gate", scene, "--no-sweeps", "--out", tmp_path / f"report{spp}", "--tracer-cmd", BUILTIN,
+                        "--pattern", "centers", "--spp", spp, cwd=tmp_path, env=env)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-1000:]
+    r = run_whitted("gate", scene, "--no-sweeps", "--out", tmp_path / "report-builtin", cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stdout[-2000:]  # the built-in tracer, both modes, from the same references
+
+
+@pytest.mark.slow
+def test_preview_writes_one_png_of_the_regions_lights_and_camera(tmp_path):
+    from PIL import Image
+    scene = tmp_path / "s.toml"
+    scene.write_text(AUTHOR_SCENE)
+    out = tmp_path / "p.png"
+    r = run_whitted("preview", scene, "-o", out, cwd=tmp_path)
+    assert r.returncode == 0 and "reflection" in r.stdout and "refraction" in r.stdout, r.stdout + r.stderr
+    im = Image.open(out)
+    assert im.size[0] > 2 * 80 and im.size[1] > 2 * 60  # the render, zoomed, beside the two views
+    colours = {c for _, c in im.getcolors(1 << 20)}
+    assert (255, 235, 60) in colours  # the lights, marked
+    r = run_whitted("preview", scene, "-o", out, cwd=tmp_path)
+    assert r.returncode == 2 and "exists" in r.stderr  # never overwritten unasked
+    bad = tmp_path / "bad.toml"
+    bad.write_text(AUTHOR_SCENE.replace('material = "glass"', 'material = "glas"'))
+    r = run_whitted("preview", bad, "-o", tmp_path / "b.png", cwd=tmp_path)
+    assert r.returncode == 2 and "did you mean 'glass'?" in r.stderr and "Traceback" not in r.stderr
+    assert run_whitted("preview", scene, cwd=tmp_path).returncode == 0  # the default: out/preview/s.png
+    assert (tmp_path / "out/preview/s.png").is_file()
+
+
+def test_a_command_run_from_another_checkout_says_which_suite_it_runs(tmp_path):
+    (tmp_path / "pyproject.toml").write_text('[project]\nname = "whitted-suite"\n')
+    (tmp_path / "sub").mkdir()
+    r = run_whitted("--version", cwd=tmp_path / "sub")
+    assert r.returncode == 0 and f"{tmp_path} is another checkout of this suite" in r.stderr, r.stderr
+    assert str(ROOT) in r.stderr and "make build" in r.stderr
+    assert "another checkout" not in run_whitted("--version", cwd=ROOT).stderr  # its own: nothing said
+    (tmp_path / "pyproject.toml").write_text('[project]\nname = "someone-else"\n')
+    assert "another checkout" not in run_whitted("--version", cwd=tmp_path).stderr
