@@ -26,6 +26,21 @@ def kinds_for(path: Path):
     return ("exact", "converged") if Path(path).resolve().parent == scenes.CANONICAL_DIR else ("exact",)
 
 
+def _label(scene) -> str:
+    """A reference's name as the user knows it: canonical/NAME for this package's scenes, else its folder."""
+    import os
+
+    from . import store
+    key = store.scene_key(scene.path)
+    if not key.startswith("other/") or os.environ.get("WHITTED_REFERENCE_STORE"):
+        return key
+    d = store.folder(scene)
+    try:
+        return str(d.relative_to(Path.cwd()))
+    except ValueError:
+        return str(d)
+
+
 def main(argv=None, prog: str = "python -m reference") -> int:
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -71,7 +86,7 @@ def main(argv=None, prog: str = "python -m reference") -> int:
         for p, sc in loaded:
             st = store.status(sc, kinds_for(p))
             stale += st.state != "fresh"
-            print(f"{st.key:32s} {st.state}{': ' + st.why if st.why else ''}")
+            print(f"{_label(sc):32s} {st.state}{': ' + st.why if st.why else ''}")
         return 1 if stale else 0
 
     c = choose()
@@ -81,16 +96,16 @@ def main(argv=None, prog: str = "python -m reference") -> int:
         kinds = tuple(args.kind) if args.kind else kinds_for(p)
         st = store.status(sc, kinds)
         if st.state == "fresh" and not args.force:
-            print(f"{st.key:32s} fresh, kept (--force re-renders it)")
+            print(f"{_label(sc):32s} fresh, kept (--force re-renders it)")
             continue
         if st.state != "fresh":
-            print(f"{st.key:32s} {st.state}: {st.why}")
+            print(f"{_label(sc):32s} {st.state}: {st.why}")
         todo.append((sc, kinds))
     try:
         for sc, kinds in tqdm(todo, desc="references", unit="scene", disable=None):
             meta = store.update(sc, kinds)
             took = meta["update_seconds"]
-            tqdm.write(f"{store.scene_key(sc.path):32s} written in {took:.1f} s")
+            tqdm.write(f"{_label(sc):32s} written in {took:.1f} s")
     except KeyboardInterrupt:
         print("interrupted: references not yet rewritten keep their old files", file=sys.stderr)
         return 130

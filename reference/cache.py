@@ -1,8 +1,9 @@
 """Exact references at any k x k sub-pixel centres, made on demand and cached under ``out/refcache``.
 
 An external tracer that traces 4 x 4 centres needs a reference traced at those very points, with its own
-conditioning mask; the store holds each scene's own spp only. Mitsuba's llvm variant makes one in about a
-second or two (twenty renders with the conditioning). A cache entry is a folder named by everything it depends on
+conditioning mask; the store holds each scene's own spp only. Mitsuba's llvm variant makes one in 7 to 25 s
+for a canonical scene at 16 spp on two cores (twenty renders of 786k samples with the conditioning). A
+cache entry is a folder named by everything it depends on
 (scene digest, spp, integrator, translator and conditioning versions, Mitsuba's variant), written in a
 private temporary folder and renamed into place in one step, so that parallel workers (pytest-xdist) and
 interrupted runs never see half an entry: the first rename wins and the others are discarded.

@@ -197,8 +197,10 @@ def measure(scene, base: np.ndarray, *, spp: int, atol: float, rtol: float, rend
 
     def samples(**kw):
         r = render(big, spp=1, pattern="centers", aovs=False, **kw)
+        if r.film is not None and names == ["image", *COMPONENTS] and r.film.shape[-1] == 3 * len(names):
+            return r.film  # the film's channels are these planes in this order: no copy
         got = {"image": r.image, **r.components}
-        return np.concatenate([got[p] for p in names], -1).astype(np.float32)  # as rendered: far above its ulp
+        return np.concatenate([np.asarray(got[p], np.float32) for p in names], -1)  # float32, as rendered
 
     b1 = samples()
     lo = np.zeros_like(b1)  # each sample's lowest and highest deviation, 0 included
@@ -207,7 +209,7 @@ def measure(scene, base: np.ndarray, *, spp: int, atol: float, rtol: float, rend
     line = np.zeros_like(b1)  # its largest distance from the offset's line
 
     def probe(cause, got):
-        d = got - b1
+        d = np.subtract(got, b1, out=got if got.flags.writeable else None)
         np.minimum(lo, d, out=lo)
         np.maximum(hi, d, out=hi)
         np.maximum(reach[cause], np.abs(d), out=reach[cause])

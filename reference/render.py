@@ -25,6 +25,7 @@ class MiRender:
     spp: int = 1
     pattern: str = "centers"
     seed: int = 0
+    film: np.ndarray | None = None  # with aovs=False: H x W x 12, the image and the components, as rendered
 
 
 def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None = None, seed: int = 0,
@@ -48,7 +49,7 @@ def render_whitted(scene: Scene, *, spp: int | None = None, pattern: str | None 
         at = {n: 3 + i for i, n in enumerate(names)}
         components = {c: out[..., at[f"{c}_R"]:at[f"{c}_R"] + 3] for c in COMPONENTS}
         return MiRender(image=out[..., :3], components=components, seconds=seconds, variant=choose().variant,
-                        spp=spp, pattern=pattern, seed=seed)
+                        spp=spp, pattern=pattern, seed=seed, film=out)
     aovs = {n: np.ascontiguousarray(out[..., 3 + i]) for i, n in enumerate(names)}
     components = {c: np.stack([aovs.pop(f"{c}_{ch}") for ch in "RGB"], axis=-1) for c in COMPONENTS}
     return MiRender(image=np.ascontiguousarray(out[..., :3]), aovs=aovs, components=components, seconds=seconds,
