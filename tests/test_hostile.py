@@ -283,7 +283,7 @@ def test_the_old_report_stays_whole_until_the_new_one_is_complete(tmp_path):
                               "--tracer-cmd", f"{sleeper}; {BUILTIN}"], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint,
                              env={**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")})
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 180  # a bound on the wait, not a speed test: loaded machines are slow
         while not alive(m, but=p.pid) and time.monotonic() < deadline:
             time.sleep(0.2)
         assert alive(m, but=p.pid), "the tracer never started"

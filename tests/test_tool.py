@@ -229,3 +229,16 @@ def test_a_command_run_from_another_checkout_says_which_suite_it_runs(tmp_path):
     assert "another checkout" not in run_whitted("--version", cwd=ROOT).stderr  # its own: nothing said
     (tmp_path / "pyproject.toml").write_text('[project]\nname = "someone-else"\n')
     assert "another checkout" not in run_whitted("--version", cwd=tmp_path).stderr
+
+
+def test_preview_and_references_refuse_outputs_they_cannot_write_in_one_line(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text(AUTHOR_SCENE)
+    (tmp_path / "folder.png").mkdir()
+    for out, says in ((tmp_path / "folder.png", "is a folder"), (tmp_path / "p.txt", "give a .png file")):
+        r = run_whitted("preview", scene, "-o", out, cwd=tmp_path)
+        assert r.returncode == 2 and says in r.stderr and "Traceback" not in r.stderr, r.stderr
+    (tmp_path / "references").write_text("a file where the references' folder would go")
+    r = run_whitted("references", "update", scene, cwd=tmp_path, env={"WHITTED_REFERENCE_STORE": ""})
+    assert r.returncode == 2 and "cannot write the references" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert (tmp_path / "references").read_text().startswith("a file")  # left as it was
