@@ -129,11 +129,12 @@ class Conditioning:
                    spread=ch["spread"], **rng)
 
 
-def moved(base: np.ndarray, other: np.ndarray, atol: float, rtol: float, scale: np.ndarray | None = None) -> np.ndarray:
-    """Pixels where ``other`` differs from ``base`` beyond the exact gate's tolerance (any channel), relative
-    to ``scale`` (the pixel's value, for a component) or to ``base`` itself."""
-    ref = base if scale is None else scale
-    return (np.abs(other.astype(np.float64) - base) > atol + rtol * np.abs(ref)).any(axis=-1)
+def finer(scene, k: int):
+    """``scene`` with a film k times wider and higher: its pixel centres are the k x k sub-pixel centres of
+    the scene's own pixels (their means match a k x k-centres render to 1e-7), one sample each."""
+    import dataclasses
+    c = scene.camera
+    return dataclasses.replace(scene, camera=dataclasses.replace(c, width=k * c.width, height=k * c.height))
 
 
 def _s_range(rule: str, e: float) -> tuple[float, float]:
@@ -181,7 +182,6 @@ def measure(scene, base: np.ndarray, *, spp: int, atol: float, rtol: float, rend
     lands in it. A pixel is moved by a cause when its samples' largest moves under it add up to more than
     the tolerance; it is smooth when every one of its samples moves on the offset's line (``_line_error``),
     to within the tolerance over the pixel."""
-    import dataclasses
     import math
     if render is None:
         from .render import render_whitted as render
@@ -189,7 +189,7 @@ def measure(scene, base: np.ndarray, *, spp: int, atol: float, rtol: float, rend
     k = math.isqrt(spp)
     if k * k != spp:
         raise ValueError(f"the conditioning needs a square spp (got {spp})")
-    big = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=k * w, height=k * h))
+    big = finer(scene, k)
     bases = {"image": base, **(components or {})}
     names = list(bases)  # the planes, stacked as one array of 3 x len(names) channels
     tol = atol + rtol * np.abs(base.astype(np.float64))  # a pixel's tolerance, in its units

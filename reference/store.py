@@ -273,14 +273,12 @@ def render_converged(scene: Scene, passes: int = CONVERGED_PASSES, spp: int = CO
         variance; their stratification can only raise that estimate (by at most n / (n - 1)). One render
         instead of n: most of the time of n one-sample renders was their setting up."""
         nonlocal seconds
-        import dataclasses
         import math
         m = math.isqrt(n)
         h, w = scene.camera.height, scene.camera.width
         if m * m != n or h * w * n > 16_000_000:  # a big film: the passes, one render each
             return moments(n, 1, seed)[1]
-        big = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=w * m, height=h * m))
-        r = render_whitted(big, spp=1, pattern="jittered", seed=seed, aovs=False)
+        r = render_whitted(conditioning.finer(scene, m), spp=1, pattern="jittered", seed=seed, aovs=False)
         seconds += r.seconds
         out = {}
         for k, a in planes(r).items():
