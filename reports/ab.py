@@ -121,30 +121,39 @@ def part_against(rev: str, args) -> dict:
     return out
 
 
-def _against(rev: str, args) -> dict:
-    """The whole tracer of this checkout against another git revision's (its own Python package and core,
-    built the same way), on every canonical scene at 512 x 512 and 16 spp, 2 threads: ratios this / REV."""
+def rev_worker(rev: str) -> tuple[list[str] | None, str]:
+    """The command of a render worker (reports/anchors/rev_worker.py) for git revision REV: its own Python
+    package and its core, built in a worktree under build/ as this checkout's is; (None, why) on failure."""
+    import shutil
     import sysconfig
     tree = ROOT / "build" / f"rev-{rev}"
     if not (tree / "tracer").is_dir():
         r = subprocess.run(["git", "worktree", "add", "--detach", "-f", str(tree), rev], cwd=ROOT,
                            capture_output=True, text=True)
         if r.returncode != 0:
-            return {"skipped": f"git worktree add {rev} failed: {r.stderr.strip()[-300:]}"}
-    import shutil
+            return None, f"git worktree add {rev} failed: {r.stderr.strip()[-300:]}"
     cmake = shutil.which("cmake")
     d = tree / "build-bench"
     for c in ([cmake, "-S", str(tree), "-B", str(d), "-DCMAKE_BUILD_TYPE=Release", f"-DPython_EXECUTABLE={sys.executable}"],
               [cmake, "--build", str(d), "--target", "_core", "-j", "2"]):
         r = subprocess.run(c, capture_output=True, text=True, timeout=900)
         if r.returncode != 0:
-            return {"skipped": f"building {rev}'s core failed: {(r.stderr or r.stdout).strip()[-300:]}"}
+            return None, f"building {rev}'s core failed: {(r.stderr or r.stdout).strip()[-300:]}"
     old_so = sorted(d.glob("_core*" + sysconfig.get_config_var("EXT_SUFFIX")))[0]
+    site = sysconfig.get_paths()["purelib"]
+    return [sys.executable, "-S", str(ROOT / "reports" / "anchors" / "rev_worker.py"), str(tree), str(old_so), site], ""
+
+
+def _against(rev: str, args) -> dict:
+    """The whole tracer of this checkout against another git revision's (its own Python package and core,
+    built the same way), on every canonical scene at 512 x 512 and 16 spp, 2 threads: ratios this / REV."""
+    old, why = rev_worker(rev)
+    if old is None:
+        return {"skipped": why}
+    tree = ROOT / "build" / f"rev-{rev}"
     new_so, _, why = build_ab_cores()
     if new_so is None:
         return {"skipped": why}
-    site = sysconfig.get_paths()["purelib"]
-    old = [sys.executable, "-S", str(ROOT / "reports" / "anchors" / "rev_worker.py"), str(tree), str(old_so), site]
     import scenes
     reqs = [{"scene": str(p), "spp": 16, "threads": 2, "size": [args.size, args.size]} for p in scenes.canonical()]
     print(f"\n== This checkout against {rev} (median of {args.repeats}, alternating) ==")
@@ -172,6 +181,7 @@ def write_scene_file(scene, path: Path) -> None:
 
     from tracer.render import flatten
     f = flatten(scene)
+    f["triangles"] = f["vertices"][f["faces"]].reshape(-1, 9)  # ab_side.cpp takes them gathered, at every revision
     keys = ["camera", "materials", "lights", "spheres", "sphere_shape", "rects", "rect_shape", "triangles",
             "tri_shape", "shape_material"]
     bg = np.array([scene.render.background, scene.render.ambient], np.float64)

@@ -402,45 +402,56 @@ def part_embree(args) -> dict:
                                capture_output=True, text=True, timeout=600, check=True)
             return json.loads(r.stdout)
 
-        builds_t, builds_e = [], []
+        builds_t, builds_e, prepares = [], [], []
         core = None
         # Builds, alternating, each on both cores (Embree given two threads, the tracer's builder every
-        # hardware thread).
+        # hardware thread). tracer.prepare end to end, as a user calls it: the scene's arrays handed to the
+        # core, its own copies, and the build (Embree's build_seconds likewise start from its loaded arrays).
         for _ in range(args.repeats):
+            t0 = time.perf_counter()
             core = tracer.prepare(s)
+            prepares.append(time.perf_counter() - t0)
             builds_t.append(core.build_seconds)
             builds_e.append(embree(2)["build_seconds"])
-        bt, be = statistics.median(builds_t), statistics.median(builds_e)
+        bt, be, bp = statistics.median(builds_t), statistics.median(builds_e), statistics.median(prepares)
         out["build"].append({"triangles": len(mesh.faces), "tracer_seconds": bt, "embree_seconds": be,
                              "ratio": be / bt, "tracer_seconds_runs": builds_t, "embree_seconds_runs": builds_e,
                              "ratio_best_of": min(builds_e) / min(builds_t), "tracer_sah_cost": core.sah_cost,
-                             "tracer_nodes": core.bvh_nodes})
+                             "tracer_nodes": core.bvh_nodes, "prepare_seconds": bp, "prepare_seconds_runs": prepares,
+                             "prepare_ratio": bp / be, "prepare_ratio_best_of": min(prepares) / min(builds_e)})
         for threads in (1, 2):
-            # Three measures of the same rays, alternating: the tracer's whole render (shading, the film and
-            # its output buffers included), its traversal alone (core.intersect_primary: the camera rays in
-            # 4 x 4 packets, closest hits, nothing else), and Embree's rtcIntersect16, which only intersects.
-            tt, ti, te, hits, t_hits = [], [], [], None, None
+            # Four measures of the same rays, alternating: the tracer's whole render as a caller who wants
+            # the picture makes it (outputs=("image",): camera rays, shading, the film), the same with every
+            # output (variance, AOVs, components: what the gate asks for), its traversal alone
+            # (core.intersect_primary: the camera rays in 4 x 4 packets, closest hits, nothing else), and
+            # Embree's rtcIntersect16, which only intersects.
+            tt, ta, ti, te, hits, t_hits = [], [], [], [], None, None
             for _ in range(args.repeats):
-                r = tracer.render(s, threads=threads, core=core)
+                r = tracer.render(s, threads=threads, core=core, outputs=("image",))
                 tt.append(r.stats["seconds"])
+                ta.append(tracer.render(s, threads=threads, core=core).stats["seconds"])
                 q = core.intersect_primary(threads)
                 ti.append(q["seconds"])
                 t_hits = q["hits"]
                 e = embree(threads)
                 te.append(e["trace_seconds"])
                 hits = e["hits"]
-            t, i, e = statistics.median(tt), statistics.median(ti), statistics.median(te)
+            t, a, i, e = (statistics.median(x) for x in (tt, ta, ti, te))
             rays = 1024 * 768
             out["primary"].append({"triangles": len(mesh.faces), "threads": threads, "tracer_seconds": t,
                                    "embree_seconds": e, "ratio": e / t, "tracer_mrays": rays / t / 1e6,
+                                   "all_outputs_seconds": a, "all_outputs_ratio": e / a,
+                                   "ratio_best_of": min(te) / min(tt),
                                    "embree_mrays": rays / e / 1e6, "embree_hits": hits,
                                    "intersect_seconds": i, "intersect_ratio": e / i, "intersect_mrays": rays / i / 1e6,
                                    "tracer_hits": t_hits})
             print(f"{len(mesh.faces):>8d} triangles, {threads} thread(s): tracer {rays / t / 1e6:6.1f} Mrays/s "
-                  f"(traversal alone {rays / i / 1e6:6.1f}), Embree {rays / e / 1e6:6.1f} Mrays/s: {e / t:.2f}x "
-                  f"(traversal alone {e / i:.2f}x; hits {t_hits} and {hits})", flush=True)
+                  f"(every output {rays / a / 1e6:6.1f}, traversal alone {rays / i / 1e6:6.1f}), Embree "
+                  f"{rays / e / 1e6:6.1f} Mrays/s: {e / t:.2f}x (best-of {min(te) / min(tt):.2f}x; every output "
+                  f"{e / a:.2f}x, traversal alone {e / i:.2f}x; hits {t_hits} and {hits})", flush=True)
         print(f"{len(mesh.faces):>8d} triangles, BVH build: tracer {bt:.3f} s, Embree {be:.3f} s: {be / bt:.2f}x "
-              f"(best-of {min(builds_e) / min(builds_t):.2f}x)", flush=True)
+              f"(best-of {min(builds_e) / min(builds_t):.2f}x); tracer.prepare end to end {bp:.3f} s, "
+              f"{bp / be:.2f}x Embree's build (best-of {min(prepares) / min(builds_e):.2f}x)", flush=True)
     return out
 
 
@@ -464,13 +475,12 @@ def targets(eq_rows, table, scaling, embree=None, recorder=None, controls=()) ->
                     "met": worst["rays_per_second"] >= 25e6})
     if two:
         worst = min(two, key=lambda r: r["speedup"])
-        # Issue 16's goal (the moonshot is 5x); it was 2x before.
-        out.append({"target": ">= 3x Mitsuba llvm at equal spp on every canonical scene (two threads)", "measured":
-                    f"worst {worst['speedup']:.2f}x ({worst['scene']}), median "
-                    f"{statistics.median(r['speedup'] for r in two):.2f}x"
+        med = statistics.median(r["speedup"] for r in two)
+        out.append({"target": ">= 4x Mitsuba llvm at equal spp on every canonical scene, median >= 5x (two threads)",
+                    "measured": f"worst {worst['speedup']:.2f}x ({worst['scene']}), median {med:.2f}x"
                     + "".join(f"; {c['of']} without its {c['without']} {c['speedup']:.2f}x" for c in controls
                               if c["without"] == "mesh") + best_of(two, "speedup_best_of"),
-                    "met": worst["speedup"] >= 3})
+                    "met": worst["speedup"] >= 4 and med >= 5})
     if table:
         ok = [r for r in table if r["tracer_error_at_equal_time"] is not None]
         lower = sum(r["tracer_error_at_equal_time"] < r["mitsuba_error_at_equal_time"] for r in ok)
@@ -486,10 +496,14 @@ def targets(eq_rows, table, scaling, embree=None, recorder=None, controls=()) ->
     # 1.8-2.4x there. Ratios against Embree at each size replace it.)
     if embree and embree.get("primary"):
         worst = min(embree["primary"], key=lambda r: r["ratio"])
-        out.append({"target": ">= 1.0x Embree-16 on coherent primary rays at every size, 1 and 2 threads",
+        out.append({"target": ">= 1.5x Embree-16 on coherent primary rays, the whole render (the image), at every "
+                              "size, 1 and 2 threads",
                     "measured": f"worst {worst['ratio']:.2f}x ({worst['triangles']} triangles, {worst['threads']} "
-                                f"thread(s)); " + ", ".join(f"{r['ratio']:.2f}x" for r in embree["primary"]),
-                    "met": worst["ratio"] >= 1.0})
+                                f"thread(s)); " + ", ".join(f"{r['ratio']:.2f}x" for r in embree["primary"])
+                                + ("; with every output " + ", ".join(f"{r['all_outputs_ratio']:.2f}x"
+                                                                       for r in embree["primary"])
+                                   if all("all_outputs_ratio" in r for r in embree["primary"]) else ""),
+                    "met": worst["ratio"] >= 1.5})
         if all("intersect_ratio" in r for r in embree["primary"]):
             worst = min(embree["primary"], key=lambda r: r["intersect_ratio"])
             out.append({"target": ">= 1.0x Embree-16 on coherent primary rays, the tracer's traversal alone "
@@ -499,16 +513,15 @@ def targets(eq_rows, table, scaling, embree=None, recorder=None, controls=()) ->
                                     + ", ".join(f"{r['intersect_ratio']:.2f}x" for r in embree["primary"]),
                         "met": worst["intersect_ratio"] >= 1.0})
     if embree and embree.get("build"):
-        big = [r for r in embree["build"] if r["triangles"] >= 90_000]
-        worst = min(big, key=lambda r: r["ratio"]) if big else None
-        if worst:
-            out.append({"target": "BVH build within 1.5x of Embree's default quality at 100k and 1M triangles",
-                        "measured": ", ".join(f"{r['triangles']}: tracer {r['tracer_seconds']:.3f} s, Embree "
-                                              f"{r['embree_seconds']:.3f} s" for r in big)
-                                    + ("; best-of: " + ", ".join(f"{r['triangles']} {1 / r['ratio_best_of']:.2f}x "
-                                                                 "Embree's time" for r in big)
-                                       if all("ratio_best_of" in r for r in big) else ""),
-                        "met": all(r["tracer_seconds"] <= 1.5 * r["embree_seconds"] for r in big)})
+        big = [r for r in embree["build"] if r["triangles"] >= 90_000 and "prepare_seconds" in r]
+        if big:
+            out.append({"target": "tracer.prepare end to end within 1.25x of Embree's default-quality build at 100k "
+                                  "and 1M triangles",
+                        "measured": ", ".join(f"{r['triangles']}: prepare {r['prepare_seconds']:.3f} s (its build "
+                                              f"{r['tracer_seconds']:.3f} s), Embree {r['embree_seconds']:.3f} s, "
+                                              f"{r['prepare_ratio']:.2f}x (best-of {r['prepare_ratio_best_of']:.2f}x)"
+                                              for r in big),
+                        "met": all(r["prepare_ratio"] <= 1.25 for r in big)})
     if recorder and recorder.get("rows"):
         m = recorder["median_ratio"]
         # 2 %: below this machine's run-to-run noise on one render (medians of alternating runs)

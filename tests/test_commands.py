@@ -161,7 +161,7 @@ def test_controls_render_scenes_without_their_meshes_or_spheres():
     assert all(r["rays"]["camera"] == 24 * 24 for r in rows)
     fast = {"scene": "x", "threads": 2, "speedup": 10.0, "rays_per_second": 1e9}
     slow = [{**r, "speedup": 0.5} for r in rows]
-    (t3,) = [t for t in targets([fast], [], {}, controls=slow) if "3x Mitsuba" in t["target"]]
+    (t3,) = [t for t in targets([fast], [], {}, controls=slow) if "4x Mitsuba" in t["target"]]
     assert t3["met"] and "glass_prism without its mesh 0.50x" in t3["measured"]
     assert "hard_shadow" not in t3["measured"]
 
@@ -172,17 +172,29 @@ def test_targets_are_judged_by_the_medians_and_show_the_best_of_beside_them():
     from reports.bench import targets
     row = lambda name, med, best: {"scene": name, "threads": 2, "speedup": med, "speedup_best_of": best,  # noqa: E731
                                    "rays_per_second": 1e9}
-    (t3,) = [t for t in targets([row("mesh_knot", 2.95, 3.2), row("cornell_box", 4.0, 3.1)], [], {})
-             if "3x Mitsuba" in t["target"]]
-    assert not t3["met"] and "worst 2.95x (mesh_knot)" in t3["measured"]
-    assert "best-of: worst 3.10x (cornell_box)" in t3["measured"]
-    (t3,) = [t for t in targets([row("mesh_knot", 3.05, 2.9)], [], {}) if "3x Mitsuba" in t["target"]]
-    assert t3["met"] and "best-of: worst 2.90x" in t3["measured"]
-    build = lambda n, t, e, best: {"triangles": n, "tracer_seconds": t, "embree_seconds": e, "ratio": e / t,  # noqa: E731
-                                   "ratio_best_of": best}
-    emb = {"build": [build(100_000, 0.031, 0.020, 0.020 / 0.027), build(1_000_000, 0.28, 0.2, 0.2 / 0.27)]}
-    (tb,) = [t for t in targets([], [], {}, embree=emb) if "BVH build" in t["target"]]
-    assert not tb["met"] and "best-of: 100000 1.35x Embree's time, 1000000 1.35x" in tb["measured"]
-    emb["build"][0] = build(100_000, 0.029, 0.020, 0.020 / 0.031)
-    (tb,) = [t for t in targets([], [], {}, embree=emb) if "BVH build" in t["target"]]
-    assert tb["met"] and "100000 1.55x Embree's time" in tb["measured"]
+    (t4,) = [t for t in targets([row("mesh_knot", 3.95, 4.2), row("cornell_box", 6.0, 4.1)], [], {})
+             if "4x Mitsuba" in t["target"]]
+    assert not t4["met"] and "worst 3.95x (mesh_knot)" in t4["measured"]
+    assert "best-of: worst 4.10x (cornell_box)" in t4["measured"]
+    (t4,) = [t for t in targets([row("mesh_knot", 4.05, 3.9), row("cornell_box", 6.0, 5.0)], [], {})
+             if "4x Mitsuba" in t["target"]]
+    assert t4["met"] and "best-of: worst 3.90x" in t4["measured"] and "median 5.03x" in t4["measured"]
+    (t4,) = [t for t in targets([row("mesh_knot", 4.05, 5.0), row("cornell_box", 4.5, 5.0)], [], {})
+             if "4x Mitsuba" in t["target"]]
+    assert not t4["met"]  # every scene over 4x, but the median under 5x
+    build = lambda n, prep, e, best: {"triangles": n, "tracer_seconds": 0.8 * prep, "embree_seconds": e,  # noqa: E731
+                                      "ratio": e / (0.8 * prep), "ratio_best_of": 1.0, "prepare_seconds": prep,
+                                      "prepare_ratio": prep / e, "prepare_ratio_best_of": best}
+    emb = {"build": [build(100_000, 0.026, 0.020, 1.2), build(1_000_000, 0.24, 0.2, 1.15)]}
+    (tb,) = [t for t in targets([], [], {}, embree=emb) if "tracer.prepare end to end" in t["target"]]
+    assert not tb["met"] and "100000: prepare 0.026 s" in tb["measured"] and "1.30x (best-of 1.20x)" in tb["measured"]
+    emb["build"][0] = build(100_000, 0.024, 0.020, 1.3)
+    (tb,) = [t for t in targets([], [], {}, embree=emb) if "tracer.prepare end to end" in t["target"]]
+    assert tb["met"] and "1.20x (best-of 1.30x)" in tb["measured"]
+    prim = lambda ratio, every: {"triangles": 28_800, "threads": 1, "ratio": ratio, "all_outputs_ratio": every,  # noqa: E731
+                                 "intersect_ratio": 2.0}
+    (tp,) = [t for t in targets([], [], {}, embree={"primary": [prim(1.6, 1.1), prim(1.45, 1.0)]})
+             if "the whole render" in t["target"]]
+    assert not tp["met"] and "worst 1.45x" in tp["measured"] and "with every output 1.10x, 1.00x" in tp["measured"]
+    (tp,) = [t for t in targets([], [], {}, embree={"primary": [prim(1.6, 1.1)]}) if "the whole render" in t["target"]]
+    assert tp["met"]

@@ -292,6 +292,40 @@ def test_a_frustum_list_missing_a_leaf_is_seen():
     assert _same_outputs(walked, tracer.render(s, spp=16, seed=5))  # the tree walk has no lists to break
 
 
+# Each way the film works: one pixel a packet (1), whole pixels a packet (2, 4), pixels across packets (5),
+# whole packets a pixel (16, 32).
+@pytest.mark.parametrize("spp", [1, 2, 4, 5, 16, 32])
+def test_outputs_not_asked_for_leave_the_others_bit_for_bit(spp):
+    """tracer.render(outputs=...) skips the sums and writes of what is not asked for; what is made is the
+    full render's own, bit for bit (a scene with every kind of material, so every component is used)."""
+    s = _with_camera(scenes.load(ROOT / "scenes/canonical/whitted_1980.toml"), width=40, height=30)
+    full = tracer.render(s, spp=spp, pattern="jittered", seed=3)
+    for asked in [("image",), ("variance",), ("aovs",), ("components",), ("components", "variance"), ()]:
+        r = tracer.render(s, spp=spp, pattern="jittered", seed=3, outputs=asked)
+        assert r.image.tobytes() == full.image.tobytes(), asked
+        assert (r.variance is None) == ("variance" not in asked), asked
+        if r.variance is not None:
+            assert r.variance.tobytes() == full.variance.tobytes(), asked
+        assert set(r.aovs) == (set(full.aovs) if "aovs" in asked else set()), asked
+        for k, v in r.aovs.items():
+            assert v.tobytes() == full.aovs[k].tobytes(), (asked, k)
+        assert set(r.components) == (set(tracer.COMPONENTS) if "components" in asked else set()), asked
+        for k, v in r.components.items():
+            assert v.tobytes() == full.components[k].tobytes(), (asked, k)
+        assert set(r.component_variance) == (set(tracer.COMPONENTS) if {"components", "variance"} <= set(asked)
+                                             else set()), asked
+        for k, v in r.component_variance.items():
+            assert v.tobytes() == full.component_variance[k].tobytes(), (asked, k)
+    assert np.any(full.components["refraction"]) and np.any(full.components["reflection"])
+
+
+@pytest.mark.parametrize("bad", ["image", ("image", "normals"), 3, [1]])
+def test_outputs_must_be_known_names(bad):
+    s = _with_camera(scenes.load(ROOT / "scenes/canonical/hard_shadow.toml"), width=8, height=6)
+    with pytest.raises(ValueError, match="outputs"):
+        tracer.render(s, outputs=bad)
+
+
 def test_seeds_change_jittered_images_only():
     s = scenes.load(ROOT / "scenes/canonical/glass_sphere.toml")
     a, b = (tracer.render(s, spp=4, pattern="jittered", seed=k).image for k in (1, 2))

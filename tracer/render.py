@@ -25,6 +25,9 @@ FAULTS = {"no_shadows": _core.FAULT_NO_SHADOWS, "constant_fresnel": _core.FAULT_
 # The image's components (SPEC.md, "Image components"): each sample's radiance split by the first specular
 # event of its path. They add up to the image.
 COMPONENTS = ("direct", "reflection", "refraction")
+# What a render can make besides the image; tracer.render(outputs=...) names the ones wanted, and the core
+# neither sums nor writes the others. "components" brings their variances when "variance" is asked too.
+OUTPUTS = ("image", "variance", "aovs", "components")
 
 
 class RenderError(ValueError):
@@ -36,8 +39,8 @@ class Render:
     """What one render produced. ``image`` is H x W x 3 float32 linear RGB radiance."""
 
     image: np.ndarray
-    variance: np.ndarray  # variance of each pixel's mean, per channel
-    aovs: dict[str, np.ndarray]  # shape_id, material, reflection, refraction, occluded
+    variance: np.ndarray | None  # variance of each pixel's mean, per channel (None: not asked for)
+    aovs: dict[str, np.ndarray]  # shape_id, material, reflection, refraction, occluded ({}: not asked for)
     stats: dict = field(default_factory=dict)
     components: dict[str, np.ndarray] = field(default_factory=dict)  # COMPONENTS -> H x W x 3, adding up to image
     component_variance: dict[str, np.ndarray] = field(default_factory=dict)  # the variance of each one's mean
@@ -74,7 +77,8 @@ def flatten(scene: Scene) -> dict:
             lights[i] = [0, *l.position, *l.intensity]
         else:
             lights[i] = [1, *l.direction, *l.irradiance]
-    spheres, sphere_shape, rects, rect_shape, tris, tri_shape = [], [], [], [], [], []
+    spheres, sphere_shape, rects, rect_shape = [], [], [], []
+    verts, faces, tri_shape, offset = [], [], [], 0
     for sid, s in enumerate(scene.shapes):
         if s.kind == "sphere":
             spheres.append([*s.center, s.radius])
@@ -82,16 +86,22 @@ def flatten(scene: Scene) -> dict:
         elif s.kind == "rectangle":
             rects.append([*s.center, *s.u, *s.v, *s.normal, s.size[0] / 2, s.size[1] / 2])
             rect_shape.append(sid)
-        else:
-            tris.append(s.vertices[s.faces].reshape(-1, 9))
+        else:  # indexed, as the scene holds it: the core gathers the triangles (one mesh: no copy here)
+            verts.append(s.vertices)
+            faces.append(s.faces + np.int32(offset) if offset else s.faces)
             tri_shape.append(np.full(len(s.faces), sid, dtype=np.int32))
+            offset += len(s.vertices)
+    if offset > np.iinfo(np.int32).max:
+        raise ValueError(f"the scene's meshes have {offset} vertices in all, over the core's limit of 2^31 - 1")
     as2 = lambda rows, n: np.ascontiguousarray(np.asarray(rows, dtype=np.float64).reshape(-1, n))
     ids = lambda x: np.ascontiguousarray(np.asarray(x, dtype=np.int32).reshape(-1))
+    one = lambda parts, empty: parts[0] if len(parts) == 1 else (np.concatenate(parts) if parts else empty)
     return dict(camera=_camera_array(scene), materials=mats, lights=lights,
                 spheres=as2(spheres, 4), sphere_shape=ids(sphere_shape),
                 rects=as2(rects, 14), rect_shape=ids(rect_shape),
-                triangles=as2(np.concatenate(tris) if tris else [], 9),
-                tri_shape=ids(np.concatenate(tri_shape) if tri_shape else []),
+                vertices=as2(one(verts, []), 3),
+                faces=np.ascontiguousarray(np.asarray(one(faces, np.zeros((0, 3))), dtype=np.int32).reshape(-1, 3)),
+                tri_shape=ids(one(tri_shape, [])),
                 shape_material=ids([names.index(s.material) for s in scene.shapes]),
                 width=scene.camera.width, height=scene.camera.height)
 
@@ -110,8 +120,12 @@ def prepare(scene: Scene, *, _build_threads: int = 0) -> "_core.Scene":
 
 def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, threads: int | None = None,
            seed: int = 0, progress=None, core: "_core.Scene | None" = None, faults: int = 0,
-           _points: np.ndarray | None = None, _frustum_lists: bool = True) -> Render:
+           outputs=OUTPUTS, _points: np.ndarray | None = None, _frustum_lists: bool = True) -> Render:
     """Renders ``scene``; ``spp`` and ``pattern`` default to the scene's render settings.
+
+    ``outputs`` names what to make (``tracer.OUTPUTS``; the image always): the others are not computed,
+    and come back as None (variance) or empty (aovs, components, component_variance). Every output made
+    is the same, bit for bit, whatever else is asked.
 
     ``progress`` is called as progress(pixels_done, pixels_total) from the calling thread while the core
     renders with the GIL released. Ctrl-C cancels the render (the core stops before its next pixel or packet) and
@@ -132,16 +146,19 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
         raise ValueError(f"seed must be a non-negative integer (got {seed!r})")
     if not isinstance(_frustum_lists, bool):
         raise ValueError(f"_frustum_lists must be True or False (got {_frustum_lists!r})")
+    wanted = _outputs(outputs)
     assert 1 <= st.spp <= MAX_SPP
     core = core or prepare(scene)
     h, w = scene.camera.height, scene.camera.width
+    # np.zeros: pages the core never writes (a zero plane) are never touched; the core writes each output
+    # once, in this layout.
     image = np.zeros((h, w, 3), np.float32)
-    variance = np.zeros((h, w, 3), np.float32)
+    variance = np.zeros((h, w, 3), np.float32) if "variance" in wanted else None
     aovs = {"shape_id": np.zeros((h, w), np.int32), "material": np.zeros((h, w), np.int32),
             "reflection": np.zeros((h, w), np.float32), "refraction": np.zeros((h, w), np.float32),
-            "occluded": np.zeros((h, w), np.float32)}
-    comps = np.zeros((len(COMPONENTS), h, w, 3), np.float32)
-    comp_var = np.zeros_like(comps)
+            "occluded": np.zeros((h, w), np.float32)} if "aovs" in wanted else {}
+    comps = np.zeros((len(COMPONENTS), h, w, 3), np.float32) if "components" in wanted else None
+    comp_var = np.zeros((len(COMPONENTS), h, w, 3), np.float32) if comps is not None and variance is not None else None
     control = _core.Control()
     bg_amb = np.array([st.background, st.ambient], dtype=np.float64)
     result: dict = {}
@@ -152,9 +169,9 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
     def run():
         try:
             result["stats"] = core.render(st.max_depth, st.spp, st.pattern == "jittered", bg_amb, seed, threads,
-                                          image, variance, aovs["shape_id"], aovs["material"],
-                                          aovs["reflection"], aovs["refraction"], aovs["occluded"], comps,
-                                          comp_var, control, faults, _points, _frustum_lists)
+                                          image, variance, aovs.get("shape_id"), aovs.get("material"),
+                                          aovs.get("reflection"), aovs.get("refraction"), aovs.get("occluded"),
+                                          comps, comp_var, control, faults, _points, _frustum_lists)
         except BaseException as exc:  # surfaced in the calling thread
             result["error"] = exc
         finally:
@@ -194,7 +211,21 @@ def render(scene: Scene, *, spp: int | None = None, pattern: str | None = None, 
     if progress is not None:
         progress(w * h, w * h)
     return Render(image=image, variance=variance, aovs=aovs, stats=stats, spp=st.spp, pattern=st.pattern, seed=seed,
-                  components=dict(zip(COMPONENTS, comps)), component_variance=dict(zip(COMPONENTS, comp_var)))
+                  components=dict(zip(COMPONENTS, comps)) if comps is not None else {},
+                  component_variance=dict(zip(COMPONENTS, comp_var)) if comp_var is not None else {})
+
+
+def _outputs(outputs) -> frozenset:
+    try:
+        names = None if isinstance(outputs, str) else list(outputs)
+    except TypeError:
+        names = None
+    if names is None or not all(isinstance(o, str) for o in names):
+        raise ValueError(f"outputs must be a collection of names from {OUTPUTS} (got {outputs!r})")
+    unknown = sorted(set(names) - set(OUTPUTS))
+    if unknown:
+        raise ValueError(f"unknown output {unknown[0]!r}: outputs are {', '.join(OUTPUTS)}")
+    return frozenset(names) | {"image"}
 
 
 def sample_points(scene: Scene, *, spp: int, pattern: str = "jittered", seed: int = 0, threads: int | None = None,

@@ -24,11 +24,33 @@ def load_core(so: str):
     return mod
 
 
+def output_digests(tracer, r) -> dict:
+    """A sha256 of each output of render ``r`` (its bytes, dtype and shape): reports/identity.py."""
+    import hashlib
+
+    import numpy as np
+    named = {"image": r.image, "variance": r.variance, **{f"aov {k}": v for k, v in r.aovs.items()},
+             **{f"component {k}": v for k, v in r.components.items()},
+             **{f"component variance {k}": v for k, v in r.component_variance.items()}}
+    out = {}
+    for name, a in named.items():
+        a = np.ascontiguousarray(a)
+        out[name] = hashlib.sha256(f"{a.dtype}{a.shape}".encode() + a.tobytes()).hexdigest()
+    return out
+
+
 def serve(tracer, scenes) -> int:
-    """Answers render requests from stdin with the given tracer package, until stdin closes."""
+    """Answers render requests from stdin with the given tracer package, until stdin closes. A request
+    with "digests" renders the scene as it is (its own size, the given spp, pattern and seed) and answers
+    with output_digests."""
     cores = {}
     for line in sys.stdin:
         req = json.loads(line)
+        if req.get("digests"):
+            s = scenes.load(req["scene"])
+            r = tracer.render(s, spp=req["spp"], pattern=req["pattern"], seed=req["seed"], threads=req["threads"])
+            print(json.dumps({"digests": output_digests(tracer, r)}), flush=True)
+            continue
         s = scenes.load(req["scene"])
         w, h = req["size"]
         s = dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=w, height=h))

@@ -38,13 +38,13 @@ struct CoreScene {
 
     CoreScene(In2<double, 14> camera, In2<double, 10> materials, In2<double, 7> lights,
               In2<double, 4> spheres, InI sphere_shape, In2<double, 14> rects, InI rect_shape,
-              In2<double, 9> triangles, InI tri_shape, InI shape_material, int width, int height,
-              int build_threads) {
+              In2<double, 3> vertices, In2<int32_t, 3> faces, InI tri_shape, InI shape_material, int width,
+              int height, int build_threads) {
         require(build_threads >= 0 && build_threads <= 1024, "build_threads must be 0 to 1024");
         require(camera.shape(0) == 1, "camera must have one row");
         require(width > 0 && height > 0, "resolution must be positive");
         require(sphere_shape.shape(0) == spheres.shape(0) && rect_shape.shape(0) == rects.shape(0) &&
-                    tri_shape.shape(0) == triangles.shape(0), "shape id arrays must match primitives");
+                    tri_shape.shape(0) == faces.shape(0), "shape id arrays must match primitives");
         const double* c = camera.data();
         data.camera = wt::Camera{v3(c), v3(c + 3), v3(c + 6), v3(c + 9), c[12], c[13], width, height};
         for (size_t i = 0; i < materials.shape(0); ++i) {
@@ -71,6 +71,10 @@ struct CoreScene {
             return static_cast<uint32_t>(s);
         };
         wt::Bvh& bvh = data.bvh;
+        const size_t n_prims = spheres.shape(0) + rects.shape(0) + faces.shape(0);
+        bvh.prims.reserve(n_prims);
+        bvh.spheres.reserve(spheres.shape(0));
+        bvh.rects.reserve(rects.shape(0));
         for (size_t i = 0; i < spheres.shape(0); ++i) {
             const double* s = spheres.data() + 4 * i;
             bvh.spheres.push_back(wt::Sphere{v3(s), s[3]});
@@ -81,42 +85,55 @@ struct CoreScene {
             bvh.rects.push_back(wt::Rect{v3(r), v3(r + 3), v3(r + 6), v3(r + 9), r[12], r[13]});
             bvh.prims.push_back({wt::PrimKind::Rect, static_cast<uint32_t>(i), shape_of(rect_shape, i)});
         }
-        for (size_t i = 0; i < triangles.shape(0); ++i) {
-            const double* t = triangles.data() + 9 * i;
-            wt::Vec3 a = v3(t), b = v3(t + 3), cc = v3(t + 6);
-            bvh.triangles.push_back(wt::Triangle{a, b - a, cc - a});
+        // Meshes come indexed (every mesh's vertices, and faces into them), as the scene holds them: the
+        // build gathers the triangles from them once, in its leaf order (Bvh::mesh), with no copy of them
+        // here or on the Python side.
+        const int32_t* fc = faces.data();
+        const int64_t n_vertices = static_cast<int64_t>(vertices.shape(0));
+        for (size_t i = 0; i < faces.shape(0); ++i) {
+            const int32_t* f = fc + 3 * i;
+            require(f[0] >= 0 && f[0] < n_vertices && f[1] >= 0 && f[1] < n_vertices && f[2] >= 0 &&
+                        f[2] < n_vertices, "face index out of range");
             bvh.prims.push_back({wt::PrimKind::Triangle, static_cast<uint32_t>(i), shape_of(tri_shape, i)});
         }
+        bvh.mesh = wt::Bvh::Mesh{vertices.data(), fc, faces.shape(0)};
         nb::gil_scoped_release release;
         auto t0 = std::chrono::steady_clock::now();
         bvh.build(static_cast<unsigned>(build_threads));
         build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }
 
+    // Only image is required; an output left None is not asked for, and the core neither sums nor writes it.
     nb::dict render(int max_depth, int spp, bool jittered, In2<double, 3> bg_amb, uint64_t seed, int threads,
-                    OutRgb image, OutRgb variance, OutI shape_id, OutI material, OutF reflection,
-                    OutF refraction, OutF occluded, OutComp components, OutComp component_variance,
-                    wt::Control& control, uint32_t faults, std::optional<OutPts> points, bool frustum_lists) {
+                    OutRgb image, std::optional<OutRgb> variance, std::optional<OutI> shape_id,
+                    std::optional<OutI> material, std::optional<OutF> reflection, std::optional<OutF> refraction,
+                    std::optional<OutF> occluded, std::optional<OutComp> components,
+                    std::optional<OutComp> component_variance, wt::Control& control, uint32_t faults,
+                    std::optional<OutPts> points, bool frustum_lists) {
         const int w = data.camera.width, h = data.camera.height;
         auto fits = [&](size_t a, size_t b) { return a == static_cast<size_t>(h) && b == static_cast<size_t>(w); };
-        require(fits(image.shape(0), image.shape(1)) && fits(variance.shape(0), variance.shape(1)) &&
-                    fits(shape_id.shape(0), shape_id.shape(1)) && fits(material.shape(0), material.shape(1)) &&
-                    fits(reflection.shape(0), reflection.shape(1)) &&
-                    fits(refraction.shape(0), refraction.shape(1)) && fits(occluded.shape(0), occluded.shape(1)) &&
-                    fits(components.shape(1), components.shape(2)) &&
-                    fits(component_variance.shape(1), component_variance.shape(2)),
+        auto fits2 = [&](const auto& a) { return !a || fits(a->shape(0), a->shape(1)); };
+        auto fits_c = [&](const auto& a) { return !a || fits(a->shape(1), a->shape(2)); };
+        require(fits(image.shape(0), image.shape(1)) && fits2(variance) && fits2(shape_id) && fits2(material) &&
+                    fits2(reflection) && fits2(refraction) && fits2(occluded) && fits_c(components) &&
+                    fits_c(component_variance),
                 "output arrays must be height x width");
+        const bool aovs = shape_id.has_value();
+        require(material.has_value() == aovs && reflection.has_value() == aovs && refraction.has_value() == aovs &&
+                    occluded.has_value() == aovs, "the five AOV arrays are given together or not at all");
+        require(components || !component_variance, "component_variance needs components");
         settings(max_depth, spp, jittered, bg_amb, seed, threads, faults);
         data.settings.frustum_lists = frustum_lists;
         if (points)
             require(fits(points->shape(0), points->shape(1)) && points->shape(2) == static_cast<size_t>(spp),
                     "points must be height x width x spp x 2");
+        auto ptr = [](auto& a) { return a ? a->data() : nullptr; };
         wt::Outputs out{};
         out.w = w; out.h = h;
-        out.image = image.data(); out.variance = variance.data(); out.shape_id = shape_id.data();
-        out.material = material.data(); out.reflection = reflection.data(); out.refraction = refraction.data();
-        out.occluded = occluded.data(); out.components = components.data();
-        out.component_variance = component_variance.data(); out.points = points ? points->data() : nullptr;
+        out.image = image.data(); out.variance = ptr(variance); out.shape_id = ptr(shape_id);
+        out.material = ptr(material); out.reflection = ptr(reflection); out.refraction = ptr(refraction);
+        out.occluded = ptr(occluded); out.components = ptr(components);
+        out.component_variance = ptr(component_variance); out.points = ptr(points);
         wt::RayCounts counts;
         bool finished;
         double seconds;
@@ -215,9 +232,10 @@ NB_MODULE(_core, m) {
     m.attr("FAULT_FRESNEL_COS_I") = static_cast<uint32_t>(wt::kFresnelCosI);
     nb::class_<CoreScene>(m, "Scene", "A flattened scene with its BVH built.")
         .def(nb::init<In2<double, 14>, In2<double, 10>, In2<double, 7>, In2<double, 4>, InI, In2<double, 14>,
-                      InI, In2<double, 9>, InI, InI, int, int, int>(),
+                      InI, In2<double, 3>, In2<int32_t, 3>, InI, InI, int, int, int>(),
              "camera"_a, "materials"_a, "lights"_a, "spheres"_a, "sphere_shape"_a, "rects"_a, "rect_shape"_a,
-             "triangles"_a, "tri_shape"_a, "shape_material"_a, "width"_a, "height"_a, "build_threads"_a = 0)
+             "vertices"_a, "faces"_a, "tri_shape"_a, "shape_material"_a, "width"_a, "height"_a,
+             "build_threads"_a = 0)
         .def_ro("build_seconds", &CoreScene::build_seconds)
         // The bench's intersect-only measure (primary.cpp): {"seconds", "hits"}.
         .def("intersect_primary", [](const CoreScene& s, int threads) {
@@ -237,8 +255,9 @@ NB_MODULE(_core, m) {
         .def_prop_ro("sah_cost", [](const CoreScene& s) { return s.data.bvh.sah_cost(); })
         .def_prop_ro("bvh_digest", [](const CoreScene& s) { return s.data.bvh.digest(); })
         .def("render", &CoreScene::render, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
-             "threads"_a, "image"_a, "variance"_a, "shape_id"_a, "material"_a, "reflection"_a,
-             "refraction"_a, "occluded"_a, "components"_a, "component_variance"_a, "control"_a, "faults"_a = 0,
+             "threads"_a, "image"_a, "variance"_a.none(), "shape_id"_a.none(), "material"_a.none(),
+             "reflection"_a.none(), "refraction"_a.none(), "occluded"_a.none(), "components"_a.none(),
+             "component_variance"_a.none(), "control"_a, "faults"_a = 0,
              "points"_a = nb::none(), "frustum_lists"_a = true)
         .def("explain", &CoreScene::explain, "max_depth"_a, "spp"_a, "jittered"_a, "bg_amb"_a, "seed"_a,
              "faults"_a, "x"_a, "y"_a, "sample"_a);

@@ -490,7 +490,7 @@ Aabb Bvh::bounds(const Prim& p) const {
             break;
         }
         case PrimKind::Triangle: {
-            const Triangle& t = triangles[p.index];
+            const Triangle t = triangle(p.index);
             b.grow(t.v0); b.grow(t.v0 + t.e1); b.grow(t.v0 + t.e2);
             break;
         }
@@ -527,18 +527,19 @@ void Bvh::build(unsigned threads) {
         });
         Box4 box, cbox;
         for (const auto& pb : part_bounds) { box.grow(pb[0]); cbox.grow(pb[1]); }
-        const bool all_triangles = triangles.size() == n;
+        const size_t n_triangles = mesh.faces ? mesh.n_faces : triangles.size();
+        const bool all_triangles = n_triangles == n;
         Builder(prims, refs, all_triangles).run(n, box, cbox, n >= kParallelMin ? hw : 1, nodes);
         // The prims in leaf order, and the triangles at their prims' indices (the slots of other prims stay
         // unused), so that a leaf's triangles are neighbours in memory and the traversal reads them without
         // going through the prim: on a million-triangle mesh each indirection was one more cache miss.
         Buffer<Prim> ordered(n);
-        Buffer<Triangle> tris(triangles.empty() ? 0 : n);
+        Buffer<Triangle> tris(n_triangles == 0 ? 0 : n);
         parallel_for(n, hw, 16384, [&](unsigned, uint32_t lo, uint32_t hi) {
             for (uint32_t i = lo; i < hi; ++i) {
                 Prim p = prims[refs[i].id()];
                 if (!tris.empty()) {
-                    tris[i] = p.kind == PrimKind::Triangle ? triangles[p.index] : Triangle{};
+                    tris[i] = p.kind == PrimKind::Triangle ? triangle(p.index) : Triangle{};
                     if (p.kind == PrimKind::Triangle) p.index = i;
                 }
                 ordered[i] = p;
@@ -547,6 +548,7 @@ void Bvh::build(unsigned threads) {
         prims.swap(ordered);
         triangles.swap(tris);
     }
+    mesh = Mesh{};  // the triangles are the build's own now
 }
 
 uint64_t Bvh::digest() const {

@@ -58,6 +58,14 @@ public:
     Buffer<Triangle> triangles;  // after build(): indexed by prim, so a leaf's triangles are its prims' slots
     Buffer<Prim> prims;  // reordered by the build
     Buffer<BvhNode> nodes;
+    // Before build(), a triangle prim's index may instead be a face of this indexed mesh (validated by the
+    // caller, alive until build() returns): the build gathers the triangles from it once, in leaf order,
+    // with no copy in the prims' order first (on a million triangles, 72 MB of fresh memory).
+    struct Mesh {
+        const double* vertices = nullptr;  // x, y, z each
+        const int32_t* faces = nullptr;    // three vertex indices each
+        size_t n_faces = 0;
+    } mesh;
 
     // On `threads` threads (0: every hardware thread); the same tree, node for node, on any number.
     // Traversal is in packet.cpp: rays are always traced in packets.
@@ -65,6 +73,17 @@ public:
     double sah_cost() const;  // the tree's surface-area cost (inner nodes 1, primitives 1), for the bench
     uint64_t digest() const;  // a hash of the nodes and of the prims' order, for the tests
     Aabb bounds(const Prim& p) const;  // padded by a few ulps (bvh.cpp)
+    // Triangle i as the traversal stores it: from triangles, or (before build) from the indexed mesh.
+    Triangle triangle(uint32_t i) const {
+        if (!mesh.faces) return triangles[i];
+        const int32_t* f = mesh.faces + 3 * static_cast<size_t>(i);
+        const Vec3 a = vertex(f[0]);
+        return Triangle{a, vertex(f[1]) - a, vertex(f[2]) - a};
+    }
+    Vec3 vertex(int32_t k) const {
+        const double* v = mesh.vertices + 3 * static_cast<size_t>(k);
+        return {v[0], v[1], v[2]};
+    }
     // The unit normal of triangle i, made when a hit is shaded: storing one per triangle cost the build
     // 24 bytes of fresh memory per triangle, more than computing it per shaded packet costs the render.
     Vec3 triangle_normal(uint32_t i) const { return normalize(cross(triangles[i].e1, triangles[i].e2)); }

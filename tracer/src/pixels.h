@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
 #include "camera.h"
@@ -29,18 +30,22 @@ struct TileRenderer : TileTracer<kRecord> {
     using Base::s;
     using Base::trace_camera;
 
+    // A pixel's sums over its samples (a trivial type: zeroed with memset, value-initialised to zeros).
     struct PixelSums {
-        double sum[3] = {0, 0, 0}, sum2[3] = {0, 0, 0}, refl = 0, refr = 0, occ = 0;
-        double csum[kComponents][3] = {}, csum2[kComponents][3] = {};
-        unsigned used = 0;  // the components any of the pixel's samples has (bit q)
+        double sum[3], sum2[3], refl, refr, occ;
+        double csum[kComponents][3], csum2[kComponents][3];
+        unsigned used;  // the components any of the pixel's samples has (bit q)
     };
-    std::vector<PixelSums> sums;
+    std::vector<PixelSums> sums;  // a tile's pixels, where a pixel's samples span packets
+    // The outputs the caller asked for (a null buffer is not asked for: no sums or writes for it).
+    bool want_var = true, want_aovs = true, want_comps = true;
     // The render's cancel flag, looked at before each pixel (whole packets) or packet: at high spp one
     // tile is seconds of work, and Ctrl-C must not wait for it. What a stopped tile wrote is never used.
     const std::atomic<bool>* stop = nullptr;
     bool stopped() const { return stop && stop->load(std::memory_order_relaxed); }
     std::vector<uint64_t> keys;  // per pixel of the tile: its generator's seed
     std::vector<int> order;      // the tile's pixels in the order their samples are traced
+    std::vector<int> order_x, order_y;  // and their image coordinates
     std::vector<double> strata_x, strata_y;  // per sample index: its stratum's corner (or centre)
 
     // Camera packets of whole pixels (spp a multiple of kLanes) walk a list of leaves, not the tree: those
@@ -83,9 +88,9 @@ struct TileRenderer : TileTracer<kRecord> {
         const int tw = x1 - x0, th = y1 - y0, npix = tw * th, spp = st.spp;
         const int k = static_cast<int>(std::lround(std::sqrt(static_cast<double>(spp))));
         const bool square = k * k == spp;
-        // Whole packets per pixel (below) write every sum they read; the other path adds into zeros.
-        if (spp % kLanes == 0) sums.resize(npix);
-        else sums.assign(npix, PixelSums{});
+        want_var = out.variance != nullptr;
+        want_aovs = out.shape_id != nullptr;
+        want_comps = out.components != nullptr;
         keys.resize(npix);
         for (int j = 0; j < npix; ++j) {
             const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * c.width + (x0 + j % tw);
@@ -173,12 +178,12 @@ struct TileRenderer : TileTracer<kRecord> {
                     trace_camera(px, py, kLanes);
                     const V3 L = V3::load(acc.L[0], acc.L[1], acc.L[2]);
                     const V3 before = sum, before2 = sum2;
-                    // (In this order, as before: GCC contracts a product into an FMA or not by where its uses
-                    // are, and the image's sums must not change with this code.)
+                    // The squares are fused into their sums explicitly (fmadd, simd.h): GCC fuses a product
+                    // and a sum or not by the code around them, and the variances must not move with it.
                     sum = sum + L;
-                    sum2 = sum2 + L * L;
+                    sum2 = V3(fmadd(L.x, L.x, sum2.x), fmadd(L.y, L.y, sum2.y), fmadd(L.z, L.z, sum2.z));
                     used_px |= acc.used;
-                    if (acc.used & ~1u) {
+                    if (want_comps && (acc.used & ~1u)) {
                         if (!split) {  // the sums so far are those of direct light (adding zeros is exact)
                             split = true;
                             csum[0] = before;
@@ -189,27 +194,29 @@ struct TileRenderer : TileTracer<kRecord> {
                             const int q = __builtin_ctz(used);
                             const V3 C = V3::load(acc.C[q][0], acc.C[q][1], acc.C[q][2]);
                             csum[q] = csum[q] + C;
-                            csum2[q] = csum2[q] + C * C;
+                            csum2[q] = V3(fmadd(C.x, C.x, csum2[q].x), fmadd(C.y, C.y, csum2[q].y),
+                                          fmadd(C.z, C.z, csum2[q].z));
                         }
-                    } else if (acc.used && split) {  // direct alone is the sample itself
+                    } else if (want_comps && acc.used && split) {  // direct alone is the sample itself
                         csum[0] = csum[0] + L;
-                        csum2[0] = csum2[0] + L * L;
+                        csum2[0] = V3(fmadd(L.x, L.x, csum2[0].x), fmadd(L.y, L.y, csum2[0].y),
+                                      fmadd(L.z, L.z, csum2[0].z));
                     }
                     occ = occ + V::load(acc.occluded);
                     refl += popcount(acc.reflection);
                     refr += popcount(acc.refraction);
-                    if (i0 == 0) {  // a pixel's AOVs are its first sample's
+                    if (i0 == 0 && want_aovs) {  // a pixel's AOVs are its first sample's
                         const size_t pix = out.index(static_cast<int>(x), static_cast<int>(y));
                         out.shape_id[pix] = acc.shape[0];
                         out.material[pix] = acc.material[0];
                     }
                 }
-                PixelSums& ps = sums[j];
+                PixelSums ps;
                 ps.sum[0] = reduce_add(sum.x); ps.sum[1] = reduce_add(sum.y); ps.sum[2] = reduce_add(sum.z);
                 ps.sum2[0] = reduce_add(sum2.x); ps.sum2[1] = reduce_add(sum2.y); ps.sum2[2] = reduce_add(sum2.z);
                 ps.used = used_px;
-                // The others are not read (write_tile): direct light alone is the pixel itself.
-                for (unsigned used = used_px == 1u ? 0u : used_px; used; used &= used - 1) {
+                // The others are not read (write_pixel): direct light alone is the pixel itself.
+                for (unsigned used = used_px == 1u || !want_comps ? 0u : used_px; used; used &= used - 1) {
                     const int q = __builtin_ctz(used);
                     ps.csum[q][0] = reduce_add(csum[q].x); ps.csum[q][1] = reduce_add(csum[q].y);
                     ps.csum[q][2] = reduce_add(csum[q].z);
@@ -219,9 +226,9 @@ struct TileRenderer : TileTracer<kRecord> {
                 ps.refl = refl;
                 ps.refr = refr;
                 ps.occ = reduce_add(occ);
+                write_pixel(out.index(static_cast<int>(x), static_cast<int>(y)), ps, out);
             }
             this->cam_list = nullptr;
-            write_tile(x0, y0, tw, npix, out);
             return;
         }
         // Pixels in blocks of about kLanes / spp (4 x 4 at spp 1, 2 x 2 at spp 4), row by row inside a block:
@@ -230,28 +237,45 @@ struct TileRenderer : TileTracer<kRecord> {
         const int per = std::max(1, kLanes / spp);
         const int bw = per >= 16 ? 4 : (per >= 4 ? 2 : per), bh = per >= 16 ? 4 : (per >= 8 ? 4 : (per >= 4 ? 2 : 1));
         order.clear();
+        order_x.clear();
+        order_y.clear();
         for (int by = 0; by < th; by += bh)
             for (int bx = 0; bx < tw; bx += bw)
                 for (int y = by; y < std::min(th, by + bh); ++y)
-                    for (int x = bx; x < std::min(tw, bx + bw); ++x) order.push_back(y * tw + x);
-        int jo = 0, j = order[0], i = 0;  // the next lane's pixel (order[jo] = j in the tile) and sample
+                    for (int x = bx; x < std::min(tw, bx + bw); ++x) {
+                        order.push_back(y * tw + x);
+                        order_x.push_back(x0 + x);
+                        order_y.push_back(y0 + y);
+                    }
+        // spp 1, 2, 4 and 8: every packet holds whole pixels, whose sums are made and written packet by
+        // packet. Otherwise a pixel's samples may span packets: sums for the tile.
+        const bool whole_pixels = kLanes % spp == 0;
+        PixelSums packet_sums[kLanes];
+        if (!whole_pixels) {
+            sums.resize(npix);
+            std::memset(static_cast<void*>(sums.data()), 0, sizeof(PixelSums) * npix);
+        }
+        int jo = 0, i = 0;  // the next lane's pixel (order[jo] in the tile) and sample
         alignas(64) double px[kLanes], py[kLanes], fx[kLanes], fy[kLanes], u[kLanes], v[kLanes];
         alignas(64) uint64_t z[kLanes];
-        int lane_pixel[kLanes], lane_sample[kLanes];
+        int lane_pixel[kLanes], lane_sample[kLanes], lane_x[kLanes], lane_y[kLanes];
         for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
             if (stopped()) return;
             const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
             for (int l = 0; l < n; ++l) {
+                const int j = order[jo];
                 fx[l] = strata_x[i];
                 fy[l] = strata_y[i];
-                px[l] = x0 + j % tw;
-                py[l] = y0 + j / tw;
+                lane_x[l] = order_x[jo];
+                lane_y[l] = order_y[jo];
+                px[l] = lane_x[l];
+                py[l] = lane_y[l];
                 z[l] = keys[j] + (2 * static_cast<uint64_t>(i) + 1) * kGamma;
                 lane_pixel[l] = j;
                 lane_sample[l] = i;
                 if (++i == spp) {
                     i = 0;
-                    if (++jo < npix) j = order[jo];
+                    ++jo;
                 }
             }
             for (int l = n; l < kLanes; ++l) {
@@ -267,8 +291,7 @@ struct TileRenderer : TileTracer<kRecord> {
             (V::load(py) + in_strata(V::load(fy))).store(py);
             if (out.points) {  // the very points traced below
                 for (int l = 0; l < n; ++l) {
-                    const int jj = lane_pixel[l];
-                    const size_t pix = out.index(x0 + jj % tw, y0 + jj / tw);
+                    const size_t pix = out.index(lane_x[l], lane_y[l]);
                     out.points[2 * (pix * spp + lane_sample[l])] = px[l];
                     out.points[2 * (pix * spp + lane_sample[l]) + 1] = py[l];
                 }
@@ -276,41 +299,59 @@ struct TileRenderer : TileTracer<kRecord> {
             if constexpr (kRecord) {
                 // A packet may hold several pixels: only lanes of the wanted pixel are candidates.
                 int ls[kLanes];
-                for (int l = 0; l < n; ++l) {
-                    const int jj = lane_pixel[l];
-                    ls[l] = (x0 + jj % tw == rec->x && y0 + jj / tw == rec->y) ? lane_sample[l] : -1;
-                }
+                for (int l = 0; l < n; ++l) ls[l] = (lane_x[l] == rec->x && lane_y[l] == rec->y) ? lane_sample[l] : -1;
                 pick_lane(rec->x, rec->y, ls, n);
             }
             trace_camera(px, py, n);
+            // A pixel held by this packet alone whose samples saw direct light only has that component as
+            // its image (write_pixel): its component sums are not needed.
+            const bool comp_sums = want_comps && !(whole_pixels && acc.used == 1u);
+            if (whole_pixels) {  // the sums of the packet's pixels start at zero (those that are read)
+                const int pixels = n / spp;
+                for (int k = 0; k < pixels; ++k) {
+                    PixelSums& ps = packet_sums[k];
+                    for (int ch = 0; ch < 3; ++ch) ps.sum[ch] = ps.sum2[ch] = 0.0;
+                    ps.refl = ps.refr = ps.occ = 0.0;
+                    ps.used = 0;
+                    if (comp_sums)
+                        for (unsigned used = acc.used; used; used &= used - 1)
+                            for (int q = __builtin_ctz(used), ch = 0; ch < 3; ++ch) ps.csum[q][ch] = ps.csum2[q][ch] = 0.0;
+                }
+            }
             for (int l = 0; l < n; ++l) {  // into the pixels' sums
                 const double L[3] = {acc.L[0][l], acc.L[1][l], acc.L[2][l]};
-                PixelSums& ps = sums[lane_pixel[l]];
+                PixelSums& ps = whole_pixels ? packet_sums[l / spp] : sums[lane_pixel[l]];
                 for (int ch = 0; ch < 3; ++ch) { ps.sum[ch] += L[ch]; ps.sum2[ch] += L[ch] * L[ch]; }
                 ps.used |= acc.used;
-                for (unsigned used = acc.used; used; used &= used - 1)
-                    for (int q = __builtin_ctz(used), ch = 0; ch < 3; ++ch) {
-                        const double C = acc.C[q][ch][l];
-                        ps.csum[q][ch] += C;
-                        ps.csum2[q][ch] += C * C;
-                    }
+                if (comp_sums)
+                    for (unsigned used = acc.used; used; used &= used - 1)
+                        for (int q = __builtin_ctz(used), ch = 0; ch < 3; ++ch) {
+                            const double C = acc.C[q][ch][l];
+                            ps.csum[q][ch] += C;
+                            ps.csum2[q][ch] += C * C;
+                        }
                 ps.refl += (acc.reflection >> l) & 1u;
                 ps.refr += (acc.refraction >> l) & 1u;
                 ps.occ += acc.occluded[l];
             }
-            for (int l = 0; l < n; ++l) {
-                if (lane_sample[l] != 0) continue;  // a pixel's AOVs are its first sample's
-                const int jj = lane_pixel[l];
-                const size_t pix = out.index(x0 + jj % tw, y0 + jj / tw);
-                out.shape_id[pix] = acc.shape[l];
-                out.material[pix] = acc.material[l];
-            }
+            if (want_aovs)
+                for (int l = 0; l < n; ++l) {
+                    if (lane_sample[l] != 0) continue;  // a pixel's AOVs are its first sample's
+                    const size_t pix = out.index(lane_x[l], lane_y[l]);
+                    out.shape_id[pix] = acc.shape[l];
+                    out.material[pix] = acc.material[l];
+                }
+            if (whole_pixels)
+                for (int l = 0; l < n; l += spp) write_pixel(out.index(lane_x[l], lane_y[l]), packet_sums[l / spp], out);
         }
-        write_tile(x0, y0, tw, npix, out);
+        if (!whole_pixels)
+            for (int jo2 = 0; jo2 < npix; ++jo2)
+                write_pixel(out.index(order_x[jo2], order_y[jo2]), sums[order[jo2]], out);
     }
 
-    // Each pixel's mean, the variance of the mean, and the AOV fractions, from the sums.
-    void write_tile(int x0, int y0, int tw, int npix, const Outputs& out) {
+    // A pixel's mean, the variance of the mean, and the AOV fractions, from its sums: only the outputs asked
+    // for are written.
+    void write_pixel(size_t pix, const PixelSums& ps, const Outputs& out) {
         const int spp = s.settings.spp;
         const double n = spp, inv_n = 1.0 / n, inv_var = n > 1 ? 1.0 / ((n - 1) * n) : 0.0;
         const size_t plane = out_pixels(out) * 3;
@@ -324,30 +365,40 @@ struct TileRenderer : TileTracer<kRecord> {
         auto mean_var = [&](double sum, double sum2, float& mean_out, float& var_out) {
             const double mean = sum * inv_n;
             mean_out = static_cast<float>(mean);
-            put(var_out, static_cast<float>(std::max(0.0, sum2 - n * mean * mean) * inv_var));
+            // One rounding for sum2 - n mean^2, spelt out: GCC fuses it or not by the code around it.
+            var_out = static_cast<float>(std::max(0.0, fmadd(-(n * mean), mean, sum2)) * inv_var);
         };
-        for (int jj = 0; jj < npix; ++jj) {
-            const size_t pix = out.index(x0 + jj % tw, y0 + jj / tw);
-            const PixelSums& ps = sums[jj];
-            float* img = out.image + 3 * pix;
-            float* var = out.variance + 3 * pix;
-            for (int ch = 0; ch < 3; ++ch) mean_var(ps.sum[ch], ps.sum2[ch], img[ch], var[ch]);
+        float* img = out.image + 3 * pix;
+        float var[3];
+        for (int ch = 0; ch < 3; ++ch) mean_var(ps.sum[ch], ps.sum2[ch], img[ch], var[ch]);
+        if (want_var)
+            for (int ch = 0; ch < 3; ++ch) put(out.variance[3 * pix + ch], var[ch]);
+        // Finite doubles can still be beyond float32 (or their squares beyond double): counted, and
+        // refused by tracer.render, never passed on silently as Inf. A component is at most its pixel.
+        bool overflow = false;
+        for (int ch = 0; ch < 3; ++ch) overflow |= !std::isfinite(img[ch]) || !std::isfinite(var[ch]);
+        counts.overflowed += overflow;
+        if (want_comps) {
+            const bool comp_var = out.component_variance != nullptr;
             for (int q = 0; q < kComponents; ++q) {
                 float* cm = out.components + q * plane + 3 * pix;
-                float* cv = out.component_variance + q * plane + 3 * pix;
+                float* cv = comp_var ? out.component_variance + q * plane + 3 * pix : nullptr;
                 if (!((ps.used >> q) & 1u)) {
                     continue;  // the buffers come zero-filled (scene.h): a component without light is not written
                 } else if (ps.used == 1u) {  // direct light alone: the pixel itself
-                    for (int ch = 0; ch < 3; ++ch) cm[ch] = img[ch], put(cv[ch], var[ch]);
+                    for (int ch = 0; ch < 3; ++ch) cm[ch] = img[ch];
+                    if (cv)
+                        for (int ch = 0; ch < 3; ++ch) put(cv[ch], var[ch]);
                 } else {
-                    for (int ch = 0; ch < 3; ++ch) mean_var(ps.csum[q][ch], ps.csum2[q][ch], cm[ch], cv[ch]);
+                    for (int ch = 0; ch < 3; ++ch) {
+                        float cvar;
+                        mean_var(ps.csum[q][ch], ps.csum2[q][ch], cm[ch], cvar);
+                        if (cv) put(cv[ch], cvar);
+                    }
                 }
             }
-            // Finite doubles can still be beyond float32 (or their squares beyond double): counted, and
-            // refused by tracer.render, never passed on silently as Inf. A component is at most its pixel.
-            bool overflow = false;
-            for (int ch = 0; ch < 3; ++ch) overflow |= !std::isfinite(img[ch]) || !std::isfinite(var[ch]);
-            counts.overflowed += overflow;
+        }
+        if (want_aovs) {
             put(out.reflection[pix], static_cast<float>(ps.refl * inv_n));
             put(out.refraction[pix], static_cast<float>(ps.refr * inv_n));
             put(out.occluded[pix], static_cast<float>(ps.occ * inv_n));

@@ -89,8 +89,11 @@ struct RayCounts {
 
 // Output buffers owned by the caller, each of a window of the image (the whole image for a render, one
 // pixel for explain): pixel (x, y) is at (y - y0) * w + (x - x0), times 3 for colours.
+// Only image is required. A null buffer is an output not asked for, and nothing is summed or written for
+// it: variance; the AOVs (shape_id, material, reflection, refraction and occluded: all five or none);
+// components (and component_variance, which may be null alone).
 // Every buffer but image, shape_id and material must come zero-filled: zeros are not written to them
-// (pixels.h, write_tile), which saves the memory traffic (and first-touch faults) of planes that stay zero.
+// (pixels.h, write_pixel), which saves the memory traffic (and first-touch faults) of planes that stay zero.
 struct Outputs {
     int x0 = 0, y0 = 0, w = 0, h = 0;
     float* image;

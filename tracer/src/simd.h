@@ -37,6 +37,16 @@ using Mask = unsigned;  // bit k is lane k
 // 16 lanes traced about 1.3x faster than 8 on coherent scenes).
 constexpr int kWidth = 16;
 
+// a * b + c rounded once where the chip fuses (FMA), else twice as the plain arrays are: spelt out where a
+// result must not depend on whether GCC fuses a product and a sum by itself (the film's sums of squares).
+WT_INLINE double fmadd(double a, double b, double c) {
+#ifdef __FMA__
+    return std::fma(a, b, c);
+#else
+    return a * b + c;
+#endif
+}
+
 #if WT_AVX512
 
 template <int W>
@@ -99,6 +109,12 @@ template <int W> WT_INLINE VN<W> min(const VN<W>& a, const VN<W>& b) {
 template <int W> WT_INLINE VN<W> max(const VN<W>& a, const VN<W>& b) {
     VN<W> r;
     for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm512_max_pd(a.v[i], b.v[i]);
+    return r;
+}
+// a * b + c rounded once, where the result must not depend on GCC's choice to fuse (the film's sums).
+template <int W> WT_INLINE VN<W> fmadd(const VN<W>& a, const VN<W>& b, const VN<W>& c) {
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm512_fmadd_pd(a.v[i], b.v[i], c.v[i]);
     return r;
 }
 template <int W> WT_INLINE VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
@@ -182,6 +198,11 @@ template <int W> WT_INLINE VN<W> max(const VN<W>& a, const VN<W>& b) {
     for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm256_max_pd(a.v[i], b.v[i]);
     return r;
 }
+template <int W> WT_INLINE VN<W> fmadd(const VN<W>& a, const VN<W>& b, const VN<W>& c) {
+    VN<W> r;
+    for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm256_fmadd_pd(a.v[i], b.v[i], c.v[i]);
+    return r;
+}
 template <int W> WT_INLINE VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
     VN<W> r;
     for (int i = 0; i < VN<W>::N; ++i) r.v[i] = _mm256_blendv_pd(b.v[i], a.v[i], lanes4(m >> (4 * i)));
@@ -233,6 +254,11 @@ template <int W> WT_INLINE VN<W> floor(const VN<W>& a) { VN<W> r; for (int k = 0
 template <int W> WT_INLINE VN<W> rsqrt(const VN<W>& a) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = 1.0 / std::sqrt(a.v[k]); return r; }
 template <int W> WT_INLINE VN<W> min(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] < b.v[k] ? a.v[k] : b.v[k]; return r; }
 template <int W> WT_INLINE VN<W> max(const VN<W>& a, const VN<W>& b) { VN<W> r; for (int k = 0; k < W; ++k) r.v[k] = a.v[k] > b.v[k] ? a.v[k] : b.v[k]; return r; }
+template <int W> WT_INLINE VN<W> fmadd(const VN<W>& a, const VN<W>& b, const VN<W>& c) {
+    VN<W> r;
+    for (int k = 0; k < W; ++k) r.v[k] = fmadd(a.v[k], b.v[k], c.v[k]);
+    return r;
+}
 template <int W> WT_INLINE VN<W> select(Mask m, const VN<W>& a, const VN<W>& b) {
     VN<W> r;
     for (int k = 0; k < W; ++k) r.v[k] = (m >> k) & 1u ? a.v[k] : b.v[k];
