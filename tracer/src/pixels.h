@@ -92,7 +92,7 @@ struct TileRenderer : TileTracer<kRecord> {
         want_aovs = out.shape_id != nullptr;
         want_comps = out.components != nullptr;
         keys.resize(npix);
-        for (int j = 0; j < npix; ++j) {
+        for (int j = 0; j < (st.jittered ? npix : 0); ++j) {  // (centres draw nothing)
             const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * c.width + (x0 + j % tw);
             keys[j] = mix64(st.seed ^ mix64((st.faults & kSharedSequence) ? 0 : pix));
         }
@@ -257,7 +257,7 @@ struct TileRenderer : TileTracer<kRecord> {
         }
         int jo = 0, i = 0;  // the next lane's pixel (order[jo] in the tile) and sample
         alignas(64) double px[kLanes], py[kLanes], fx[kLanes], fy[kLanes], u[kLanes], v[kLanes];
-        alignas(64) uint64_t z[kLanes];
+        alignas(64) uint64_t z[kLanes] = {};
         int lane_pixel[kLanes], lane_sample[kLanes], lane_x[kLanes], lane_y[kLanes];
         for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
             if (stopped()) return;
@@ -270,7 +270,7 @@ struct TileRenderer : TileTracer<kRecord> {
                 lane_y[l] = order_y[jo];
                 px[l] = lane_x[l];
                 py[l] = lane_y[l];
-                z[l] = keys[j] + (2 * static_cast<uint64_t>(i) + 1) * kGamma;
+                if (st.jittered) z[l] = keys[j] + (2 * static_cast<uint64_t>(i) + 1) * kGamma;
                 lane_pixel[l] = j;
                 lane_sample[l] = i;
                 if (++i == spp) {
@@ -303,6 +303,10 @@ struct TileRenderer : TileTracer<kRecord> {
                 pick_lane(rec->x, rec->y, ls, n);
             }
             trace_camera(px, py, n);
+            if (spp == 1) {  // a pixel is its one sample
+                write_samples(n, lane_x, lane_y, out);
+                continue;
+            }
             // A pixel held by this packet alone whose samples saw direct light only has that component as
             // its image (write_pixel): its component sums are not needed.
             const bool comp_sums = want_comps && !(whole_pixels && acc.used == 1u);
@@ -347,6 +351,44 @@ struct TileRenderer : TileTracer<kRecord> {
         if (!whole_pixels)
             for (int jo2 = 0; jo2 < npix; ++jo2)
                 write_pixel(out.index(order_x[jo2], order_y[jo2]), sums[order[jo2]], out);
+    }
+
+    // At one sample a pixel, lanes 0 .. n - 1 of the packet just traced are pixels (lx, ly), written as
+    // write_pixel writes sums of one sample: the mean (0 + L) * 1 is 0 + L; the variance (times 1 / 0 = 0)
+    // is zero, not written (a finite L whose square is not is beyond float32 itself: overflowed all the
+    // same); a component is 0 + its value, or the pixel where direct light is all there is; the AOV
+    // fractions are the sample's own.
+    void write_samples(int n, const int* lx, const int* ly, const Outputs& out) {
+        const size_t plane = out_pixels(out) * 3;
+        for (int l = 0; l < n; ++l) {
+            const size_t pix = out.index(lx[l], ly[l]);
+            float* img = out.image + 3 * pix;
+            bool overflow = false;
+            for (int ch = 0; ch < 3; ++ch) {
+                img[ch] = static_cast<float>(0.0 + acc.L[ch][l]);
+                overflow |= !std::isfinite(img[ch]);
+            }
+            counts.overflowed += overflow;
+            if (want_comps) {
+                if (acc.used == 1u) {
+                    for (int ch = 0; ch < 3; ++ch) out.components[3 * pix + ch] = img[ch];
+                } else {
+                    for (unsigned used = acc.used; used; used &= used - 1) {
+                        const int q = __builtin_ctz(used);
+                        float* cm = out.components + q * plane + 3 * pix;
+                        for (int ch = 0; ch < 3; ++ch) cm[ch] = static_cast<float>(0.0 + acc.C[q][ch][l]);
+                    }
+                }
+            }
+            if (want_aovs) {
+                out.shape_id[pix] = acc.shape[l];
+                out.material[pix] = acc.material[l];
+                if ((acc.reflection >> l) & 1u) out.reflection[pix] = 1.0f;
+                if ((acc.refraction >> l) & 1u) out.refraction[pix] = 1.0f;
+                const float occ = static_cast<float>(0.0 + acc.occluded[l]);
+                if (occ != 0.0f) out.occluded[pix] = occ;
+            }
+        }
     }
 
     // A pixel's mean, the variance of the mean, and the AOV fractions, from its sums: only the outputs asked
