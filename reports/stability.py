@@ -37,7 +37,8 @@ def _base(s, t=(0.0, 0.0, 0.0)):
 def _render_both(scene, spp=4, pattern="centers"):
     import tracer
     from reference.render import render_whitted
-    return tracer.render(scene, spp=spp, pattern=pattern).image, render_whitted(scene, spp=spp, pattern=pattern).image
+    return (tracer.render(scene, spp=spp, pattern=pattern, outputs=("image",)).image,
+            render_whitted(scene, spp=spp, pattern=pattern).image)
 
 
 def _fails(xs, errs, baseline_x):
@@ -83,12 +84,12 @@ def sweep_depth() -> dict:
     import tracer
     from reference.render import render_whitted
     s = scenes.load(ROOT / "scenes/canonical/facing_mirrors.toml")
-    deep_t = tracer.render(scenes.with_overrides(s, max_depth=20)).image
+    deep_t = tracer.render(scenes.with_overrides(s, max_depth=20), outputs=("image",)).image
     deep_m = render_whitted(scenes.with_overrides(s, max_depth=20)).image
     series = {"tracer": [], "Mitsuba": [], "tracer vs Mitsuba": []}
     for d in range(0, 11):
         sd = scenes.with_overrides(s, max_depth=d)
-        t, m = tracer.render(sd).image, render_whitted(sd).image
+        t, m = tracer.render(sd, outputs=("image",)).image, render_whitted(sd).image
         series["tracer"].append({"x": d, "error": _rel(t, deep_t)})
         series["Mitsuba"].append({"x": d, "error": _rel(m, deep_m)})
         series["tracer vs Mitsuba"].append({"x": d, "error": _rel(t, m)})
@@ -106,7 +107,8 @@ def sweep_spp() -> dict:
     ref = store.load(s)
     series = {"tracer": [], "Mitsuba": []}
     for spp in (1, 4, 16, 64, 256):
-        series["tracer"].append({"x": spp, "error": _rel(tracer.render(s, spp=spp, pattern="jittered", seed=spp).image, ref.converged)})
+        img = tracer.render(s, spp=spp, pattern="jittered", seed=spp, outputs=("image",)).image
+        series["tracer"].append({"x": spp, "error": _rel(img, ref.converged)})
         series["Mitsuba"].append({"x": spp, "error": _rel(render_whitted(s, spp=spp, pattern="jittered", seed=spp).image, ref.converged)})
     return {"title": "Error against spp (glass sphere)", "xlabel": "samples per pixel", "logx": True,
             "ylabel": "relative MSE vs converged", "series": series, "fails_at": {},

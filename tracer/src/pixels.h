@@ -236,16 +236,16 @@ struct TileRenderer : TileTracer<kRecord> {
         // Each pixel's samples stay consecutive and in order, so the sums are those of any other order.
         const int per = std::max(1, kLanes / spp);
         const int bw = per >= 16 ? 4 : (per >= 4 ? 2 : per), bh = per >= 16 ? 4 : (per >= 8 ? 4 : (per >= 4 ? 2 : 1));
-        order.clear();
-        order_x.clear();
-        order_y.clear();
-        for (int by = 0; by < th; by += bh)
+        order.resize(npix);
+        order_x.resize(npix);
+        order_y.resize(npix);
+        for (int by = 0, o = 0; by < th; by += bh)
             for (int bx = 0; bx < tw; bx += bw)
                 for (int y = by; y < std::min(th, by + bh); ++y)
-                    for (int x = bx; x < std::min(tw, bx + bw); ++x) {
-                        order.push_back(y * tw + x);
-                        order_x.push_back(x0 + x);
-                        order_y.push_back(y0 + y);
+                    for (int x = bx; x < std::min(tw, bx + bw); ++x, ++o) {
+                        order[o] = y * tw + x;
+                        order_x[o] = x0 + x;
+                        order_y[o] = y0 + y;
                     }
         // spp 1, 2, 4 and 8: every packet holds whole pixels, whose sums are made and written packet by
         // packet. Otherwise a pixel's samples may span packets: sums for the tile.
@@ -262,7 +262,25 @@ struct TileRenderer : TileTracer<kRecord> {
         for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
             if (stopped()) return;
             const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
-            for (int l = 0; l < n; ++l) {
+            if (whole_pixels) {  // lane l: sample l % spp of the packet's pixel l / spp (spp a power of two)
+                const int sh = __builtin_ctz(static_cast<unsigned>(spp));
+                for (int l = 0; l < n; ++l) {
+                    const int o = jo + (l >> sh), smp = l & (spp - 1);
+                    fx[l] = strata_x[smp];
+                    fy[l] = strata_y[smp];
+                    lane_x[l] = order_x[o];
+                    lane_y[l] = order_y[o];
+                    px[l] = lane_x[l];
+                    py[l] = lane_y[l];
+                    lane_pixel[l] = order[o];
+                    lane_sample[l] = smp;
+                }
+                if (st.jittered)
+                    for (int l = 0; l < n; ++l)
+                        z[l] = keys[lane_pixel[l]] + (2 * static_cast<uint64_t>(lane_sample[l]) + 1) * kGamma;
+                jo += n >> sh;
+            }
+            for (int l = 0; l < (whole_pixels ? 0 : n); ++l) {
                 const int j = order[jo];
                 fx[l] = strata_x[i];
                 fy[l] = strata_y[i];
