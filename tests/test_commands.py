@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -198,3 +199,30 @@ def test_targets_are_judged_by_the_medians_and_show_the_best_of_beside_them():
     assert not tp["met"] and "worst 1.45x" in tp["measured"] and "with every output 1.10x, 1.00x" in tp["measured"]
     (tp,) = [t for t in targets([], [], {}, embree={"primary": [prim(1.6, 1.1)]}) if "the whole render" in t["target"]]
     assert tp["met"]
+
+
+def test_identity_check_names_the_outputs_that_differ(tmp_path, monkeypatch, capsys):
+    """python -m reports.identity REV through its real worker protocol, against a "revision" whose renders
+    square every mirror's reflectance: mirror_sphere's outputs are listed, hard_shadow (no mirror) is not,
+    and the exit status is 1; against itself, "identical" and 0."""
+    from reports import identity
+    faulty = tmp_path / "faulty_worker.py"
+    faulty.write_text(textwrap.dedent(f"""
+        import functools, sys
+        sys.path.insert(0, {str(ROOT / "reports" / "anchors")!r})
+        import scenes, tracer
+        from core_worker import serve
+        tracer.render = functools.partial(tracer.render, faults=tracer.FAULTS["mirror_squared"])
+        sys.exit(serve(tracer, scenes))
+        """))
+    reqs = [{"digests": True, "scene": str(ROOT / "scenes/canonical" / f"{n}.toml"), "spp": 1, "pattern": "centers",
+             "seed": 0, "threads": 1} for n in ("mirror_sphere", "hard_shadow")]
+    monkeypatch.setattr(identity, "requests", lambda quick: reqs)
+    monkeypatch.setattr("reports.ab.rev_worker", lambda rev: ([sys.executable, str(faulty)], ""))
+    assert identity.main(["FAULTY"]) == 1
+    out = capsys.readouterr().out
+    assert "mirror_sphere spp 1 centers: image" in out and "hard_shadow" not in out, out
+    monkeypatch.setattr("reports.ab.rev_worker", lambda rev: ([sys.executable, str(ROOT / "reports/anchors/core_worker.py"),
+                                                               __import__("tracer")._core.__file__], ""))
+    assert identity.main(["SELF"]) == 0
+    assert "identical: 26 outputs of 2 renders" in capsys.readouterr().out

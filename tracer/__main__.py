@@ -92,7 +92,9 @@ def _main(argv=None, prog: str = "python -m tracer") -> int:
           f"({scene.render.pattern})", file=sys.stderr, flush=True)
     result = None
     try:
-        result = render(scene, threads=args.threads, seed=args.seed, progress=progress, faults=faults)
+        # What is written and nothing more: the image, and its components unless --no-components.
+        outputs = ("image",) if args.no_components else ("image", "components")
+        result = render(scene, threads=args.threads, seed=args.seed, progress=progress, faults=faults, outputs=outputs)
     except KeyboardInterrupt:
         pass
     except RenderError as exc:
