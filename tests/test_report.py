@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+import scenes
 import tracer
 from reference import gate, store
 
@@ -30,7 +31,13 @@ def report(tmp_path_factory):
     text = (ROOT / "scenes/canonical/mirror_sphere.toml").read_text()
     evil.write_text(text.replace('description = "A mirror sphere over a checkerboard: reflection only"',
                                  f"description = '{INJECTED}'"))
-    shutil.copytree(ROOT / "reference/images/canonical/mirror_sphere", images / store.scene_key(evil))
+    # The same geometry as mirror_sphere, so its references are the injected scene's too: recorded as made
+    # for this scene's digest (the description is part of it), which spares the fixture a new set of renders.
+    injected = store.folder(scenes.load(evil))  # an author's scene: its references beside it
+    shutil.copytree(ROOT / "reference/images/canonical/mirror_sphere", injected)
+    meta = json.loads((injected / "meta.json").read_text())
+    meta["scene_digest"] = scenes.load(evil).digest
+    (injected / "meta.json").write_text(json.dumps(meta, indent=2))
 
     def candidate(scene, mode):
         faults = tracer.FAULTS["no_shadows"] if scene.name == "hard_shadow" else 0
