@@ -542,3 +542,34 @@ def test_bvh_build_fits_a_small_thread_stack():
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, (r.returncode, r.stderr[-500:])
     assert int(r.stdout) >= 2 * n // 4  # a whole tree was built
+
+
+def test_the_core_checks_the_face_indices_it_is_handed():
+    """Meshes reach the core indexed (tracer.render.flatten): an index past the vertices is refused there,
+    whatever the caller, before any triangle is read."""
+    from tracer import _core
+    from tracer.render import flatten
+    f = flatten(scenes.load(KNOT))
+    assert f["faces"].dtype == np.int32 and f["vertices"].shape[1] == 3 and len(f["tri_shape"]) == len(f["faces"])
+    for bad in (len(f["vertices"]), -1):
+        faces = f["faces"].copy()
+        faces[7, 2] = bad
+        with pytest.raises(ValueError, match="face index out of range"):
+            _core.Scene(**{**f, "faces": faces})
+    assert _core.Scene(**f).primitives == len(f["faces"]) + len(f["rects"]) + len(f["spheres"])
+
+
+def test_several_meshes_reach_the_core_with_their_own_vertices():
+    """Each mesh's faces are offset into the scene's one vertex array (flatten): two meshes render as the
+    one mesh holding both their triangles, bit for bit, with each triangle's own shape id."""
+    tri = lambda x0: ([[x0, -1.0, -4.0], [x0 + 1.5, -1.0, -4.0], [x0, 1.0, -4.5], [x0 + 1.5, 1.0, -5.0]],  # noqa: E731
+                      [[0, 1, 2], [1, 3, 2]])
+    (va, fa), (vb, fb) = tri(-1.6), tri(0.2)
+    mesh = lambda v, f: f'[[shapes]]\ntype = "mesh"\nmaterial = "white"\nvertices = {v}\nfaces = {f}\n'  # noqa: E731
+    cam = 'eye = [0.0, 0.0, 0.0]\nlook_at = [0.0, 0.0, -1.0]\nup = [0.0, 1.0, 0.0]\nfov_y = 60.0\nwidth = 24\nheight = 16'
+    light = '[[lights]]\ntype = "point"\nposition = [0.0, 2.0, 0.0]\nintensity = [5.0, 5.0, 5.0]\n'
+    two = scenes.loads(scene_text(mesh(va, fa) + mesh(vb, fb) + light, cam))
+    one = scenes.loads(scene_text(mesh(va + vb, fa + [[a + 4 for a in f] for f in fb]) + light, cam))
+    r2, r1 = tracer.render(two, spp=4), tracer.render(one, spp=4)
+    assert r2.image.tobytes() == r1.image.tobytes() and np.count_nonzero(r2.image.sum(-1) != 0.25 + 0.5 + 1.0) > 50
+    assert set(np.unique(r2.aovs["shape_id"])) == {-1, 0, 1} and set(np.unique(r1.aovs["shape_id"])) == {-1, 0}
