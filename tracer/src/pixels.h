@@ -262,38 +262,29 @@ struct TileRenderer : TileTracer<kRecord> {
         for (int64_t q0 = 0; q0 < total; q0 += kLanes) {
             if (stopped()) return;
             const int n = static_cast<int>(std::min<int64_t>(kLanes, total - q0));
-            if (whole_pixels) {  // lane l: sample l % spp of the packet's pixel l / spp (spp a power of two)
-                const int sh = __builtin_ctz(static_cast<unsigned>(spp));
-                for (int l = 0; l < n; ++l) {
-                    const int o = jo + (l >> sh), smp = l & (spp - 1);
-                    fx[l] = strata_x[smp];
-                    fy[l] = strata_y[smp];
-                    lane_x[l] = order_x[o];
-                    lane_y[l] = order_y[o];
-                    px[l] = lane_x[l];
-                    py[l] = lane_y[l];
-                    lane_pixel[l] = order[o];
-                    lane_sample[l] = smp;
-                }
-                if (st.jittered)
-                    for (int l = 0; l < n; ++l)
-                        z[l] = keys[lane_pixel[l]] + (2 * static_cast<uint64_t>(lane_sample[l]) + 1) * kGamma;
-                jo += n >> sh;
-            }
-            for (int l = 0; l < (whole_pixels ? 0 : n); ++l) {
-                const int j = order[jo];
-                fx[l] = strata_x[i];
-                fy[l] = strata_y[i];
-                lane_x[l] = order_x[jo];
-                lane_y[l] = order_y[jo];
+            // Lane l traces sample smp of the pixel at order[o].
+            auto set_lane = [&](int l, int o, int smp) {
+                fx[l] = strata_x[smp];
+                fy[l] = strata_y[smp];
+                lane_x[l] = order_x[o];
+                lane_y[l] = order_y[o];
                 px[l] = lane_x[l];
                 py[l] = lane_y[l];
-                if (st.jittered) z[l] = keys[j] + (2 * static_cast<uint64_t>(i) + 1) * kGamma;
-                lane_pixel[l] = j;
-                lane_sample[l] = i;
-                if (++i == spp) {
-                    i = 0;
-                    ++jo;
+                lane_pixel[l] = order[o];
+                lane_sample[l] = smp;
+                if (st.jittered) z[l] = keys[order[o]] + (2 * static_cast<uint64_t>(smp) + 1) * kGamma;
+            };
+            if (whole_pixels) {  // lane l: sample l % spp of the packet's pixel l / spp (spp a power of two)
+                const int sh = __builtin_ctz(static_cast<unsigned>(spp));
+                for (int l = 0; l < n; ++l) set_lane(l, jo + (l >> sh), l & (spp - 1));
+                jo += n >> sh;
+            } else {
+                for (int l = 0; l < n; ++l) {
+                    set_lane(l, jo, i);
+                    if (++i == spp) {
+                        i = 0;
+                        ++jo;
+                    }
                 }
             }
             for (int l = n; l < kLanes; ++l) {
