@@ -121,14 +121,26 @@ def part_against(rev: str, args) -> dict:
     return out
 
 
+def rev_tree(rev: str) -> tuple[Path | None, str]:
+    """The worktree folder for git revision REV, named by its commit (build/rev-HASH), so that a name that
+    moves (HEAD, a branch) is never served by an older checkout of it; (None, why) for an unknown one."""
+    r = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"], cwd=ROOT,
+                       capture_output=True, text=True)
+    if r.returncode != 0 or not r.stdout.strip():
+        return None, f"{rev!r} is not a commit of this repository"
+    return ROOT / "build" / f"rev-{r.stdout.strip()[:12]}", ""
+
+
 def rev_worker(rev: str) -> tuple[list[str] | None, str]:
     """The command of a render worker (reports/anchors/rev_worker.py) for git revision REV: its own Python
     package and its core, built in a worktree under build/ as this checkout's is; (None, why) on failure."""
     import shutil
     import sysconfig
-    tree = ROOT / "build" / f"rev-{rev}"
+    tree, why = rev_tree(rev)
+    if tree is None:
+        return None, why
     if not (tree / "tracer").is_dir():
-        r = subprocess.run(["git", "worktree", "add", "--detach", "-f", str(tree), rev], cwd=ROOT,
+        r = subprocess.run(["git", "worktree", "add", "--detach", "-f", str(tree), tree.name[4:]], cwd=ROOT,
                            capture_output=True, text=True)
         if r.returncode != 0:
             return None, f"git worktree add {rev} failed: {r.stderr.strip()[-300:]}"
@@ -150,7 +162,7 @@ def _against(rev: str, args) -> dict:
     old, why = rev_worker(rev)
     if old is None:
         return {"skipped": why}
-    tree = ROOT / "build" / f"rev-{rev}"
+    tree = rev_tree(rev)[0]
     new_so, _, why = build_ab_cores()
     if new_so is None:
         return {"skipped": why}

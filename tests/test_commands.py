@@ -93,7 +93,7 @@ def test_benchmark_against_an_unknown_revision_says_so_in_one_line(tmp_path):
     r = run("-m", "reports.bench", "--skip", "equal", "--skip", "error", "--skip", "scaling", "--skip", "embree",
             "--skip", "recorder", "--against", "no-such-revision-xyz", "--out", out)
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-2000:]
-    assert "against no-such-revision-xyz skipped: git worktree add no-such-revision-xyz failed" in r.stdout
+    assert "against no-such-revision-xyz skipped: 'no-such-revision-xyz' is not a commit of this repository" in r.stdout
     assert "skipped" in json.loads(out.read_text())["against"]
 
 
@@ -226,3 +226,16 @@ def test_identity_check_names_the_outputs_that_differ(tmp_path, monkeypatch, cap
                                                                __import__("tracer")._core.__file__], ""))
     assert identity.main(["SELF"]) == 0
     assert "identical: 26 outputs of 2 renders" in capsys.readouterr().out
+
+
+def test_another_revision_is_checked_out_by_its_commit():
+    """The identity check and the bench's --against build a worktree per revision: named by the commit, so
+    that HEAD after a new commit is the new commit, never the tree made for the old one."""
+    from reports.ab import rev_tree
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    if not head:
+        pytest.skip("not a git checkout")
+    assert rev_tree("HEAD") == (ROOT / "build" / f"rev-{head[:12]}", "")
+    assert rev_tree(head[:12])[0] == rev_tree("HEAD")[0]
+    tree, why = rev_tree("no-such-revision")
+    assert tree is None and "no-such-revision" in why
