@@ -140,7 +140,7 @@ def rev_worker(rev: str) -> tuple[list[str] | None, str]:
     if tree is None:
         return None, why
     if not (tree / "tracer").is_dir():
-        r = subprocess.run(["git", "worktree", "add", "--detach", "-f", str(tree), tree.name[4:]], cwd=ROOT,
+        r = subprocess.run(["git", "worktree", "add", "--detach", "-f", str(tree), tree.name.removeprefix("rev-")], cwd=ROOT,
                            capture_output=True, text=True)
         if r.returncode != 0:
             return None, f"git worktree add {rev} failed: {r.stderr.strip()[-300:]}"

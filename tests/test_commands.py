@@ -233,8 +233,6 @@ def test_another_revision_is_checked_out_by_its_commit():
     that HEAD after a new commit is the new commit, never the tree made for the old one."""
     from reports.ab import rev_tree
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    if not head:
-        pytest.skip("not a git checkout")
     assert rev_tree("HEAD") == (ROOT / "build" / f"rev-{head[:12]}", "")
     assert rev_tree(head[:12])[0] == rev_tree("HEAD")[0]
     tree, why = rev_tree("no-such-revision")

@@ -24,7 +24,7 @@ def load_core(so: str):
     return mod
 
 
-def output_digests(tracer, r) -> dict:
+def output_digests(r) -> dict:
     """A sha256 of each output of render ``r`` (its bytes, dtype and shape): reports/identity.py."""
     import hashlib
 
@@ -49,7 +49,7 @@ def serve(tracer, scenes) -> int:
         if req.get("digests"):
             s = scenes.load(req["scene"])
             r = tracer.render(s, spp=req["spp"], pattern=req["pattern"], seed=req["seed"], threads=req["threads"])
-            print(json.dumps({"digests": output_digests(tracer, r)}), flush=True)
+            print(json.dumps({"digests": output_digests(r)}), flush=True)
             continue
         s = scenes.load(req["scene"])
         w, h = req["size"]

@@ -39,6 +39,8 @@ struct TileRenderer : TileTracer<kRecord> {
     std::vector<PixelSums> sums;  // a tile's pixels, where a pixel's samples span packets
     // The outputs the caller asked for (a null buffer is not asked for: no sums or writes for it).
     bool want_var = true, want_aovs = true, want_comps = true;
+    // The tile's spp as a double and the reciprocals write_pixel multiplies by (set by render_tile).
+    double n_ = 1, inv_n_ = 1, inv_var_ = 0;
     // The render's cancel flag, looked at before each pixel (whole packets) or packet: at high spp one
     // tile is seconds of work, and Ctrl-C must not wait for it. What a stopped tile wrote is never used.
     const std::atomic<bool>* stop = nullptr;
@@ -91,6 +93,9 @@ struct TileRenderer : TileTracer<kRecord> {
         want_var = out.variance != nullptr;
         want_aovs = out.shape_id != nullptr;
         want_comps = out.components != nullptr;
+        n_ = spp;
+        inv_n_ = 1.0 / n_;
+        inv_var_ = n_ > 1 ? 1.0 / ((n_ - 1) * n_) : 0.0;
         keys.resize(npix);
         for (int j = 0; j < (st.jittered ? npix : 0); ++j) {  // (centres draw nothing)
             const uint64_t pix = static_cast<uint64_t>(y0 + j / tw) * c.width + (x0 + j % tw);
@@ -403,8 +408,7 @@ struct TileRenderer : TileTracer<kRecord> {
     // A pixel's mean, the variance of the mean, and the AOV fractions, from its sums: only the outputs asked
     // for are written.
     void write_pixel(size_t pix, const PixelSums& ps, const Outputs& out) {
-        const int spp = s.settings.spp;
-        const double n = spp, inv_n = 1.0 / n, inv_var = n > 1 ? 1.0 / ((n - 1) * n) : 0.0;
+        const double n = n_, inv_n = inv_n_, inv_var = inv_var_;
         const size_t plane = out_pixels(out) * 3;
         // Multiplications by the reciprocals: twelve means and variances a pixel (the image and its three
         // components), where divisions showed up in profiles of cheap scenes.
