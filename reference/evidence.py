@@ -107,7 +107,6 @@ def outlines(scene, aovs: dict, fail: np.ndarray) -> dict | None:
     shapes share) or lies within two pixels of another surface is an outline pixel of the nearest shape's
     kind. ``share``: the outline pixels' share of the failing ones; ``kinds``: per kind, its outline
     pixels and the share of them that fail."""
-    from scipy import ndimage
     if not fail.any() or not scene.shapes:
         return None
     k, pure = _first_shape(aovs)
@@ -115,6 +114,7 @@ def outlines(scene, aovs: dict, fail: np.ndarray) -> dict | None:
     solid = shape >= 0
     if not solid.any():
         return None
+    from scipy import ndimage  # here: a run whose images all pass never imports it
     # The nearest pure shape pixel of every pixel, and where the shape seen changes within two pixels.
     _, (iy, ix) = ndimage.distance_transform_edt(~solid, return_indices=True)
     nearest = shape[iy, ix]

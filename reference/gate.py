@@ -155,36 +155,33 @@ def jsonable(x):
     return x
 
 
-def _metrics(ref, img, mask, flip_map, ssim_map) -> dict:
-    out = {}
-    for name in REPORTED:
-        if name == "flip":
-            out[name] = M.flip(ref, img, mask=mask, error_map=flip_map)
-        elif name == "ssim":
-            out[name] = M.ssim(ref, img, mask=mask, similarity_map=ssim_map)
-        else:
-            out[name] = M.ALL[name](ref, img, mask=mask)
-    return out
 
 
 def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "exact",
-             limits: dict | None = None, artifacts_dir: Path | None = None) -> Verdict:
-    """Compares ``candidate`` with ``reference`` for ``scene`` and returns the Verdict (plain data)."""
+             limits: dict | None = None, artifacts_dir: Path | None = None,
+             artifacts_when: str = "always", perceptual: bool = True) -> Verdict:
+    """Compares ``candidate`` with ``reference`` for ``scene`` and returns the Verdict (plain data). With
+    ``artifacts_dir``, the images of the comparison are written there: always, or (``artifacts_when=
+    "failing"``) only when the verdict fails. ``perceptual=False`` leaves SSIM and FLIP out of the regions'
+    metrics: the report shows them, no check reads them, and they are a third of the time a verdict takes."""
     if mode not in ("exact", "statistical"):
         raise ValueError(f"mode must be 'exact' or 'statistical', not {mode!r}")
+    if artifacts_when not in ("always", "failing"):
+        raise ValueError(f"artifacts_when must be 'always' or 'failing', not {artifacts_when!r}")
     t = limits or thresholds(scene.name, mode)
     ref_img = reference.exact if mode == "exact" else reference.converged
     if ref_img is None:
         raise ValueError(f"{scene.name}: the reference has no {mode} image loaded")
     img = candidate.image
-    _, _, _ = M.check_inputs(ref_img, img, names=(f"{scene.name} reference", f"{scene.name} {candidate.label} image"))
+    compared = M.Comparison(ref_img, img, names=(f"{scene.name} reference", f"{scene.name} {candidate.label} image"))
     if candidate.variance is not None and not np.isfinite(candidate.variance).all():
         # an infinite variance would make every pixel pass the t-test
         raise M.MetricInputError(f"{scene.name} {candidate.label} variance has "
                                  f"{int((~np.isfinite(candidate.variance)).any(-1).sum())} non-finite pixels")
     masks = R.regions(reference.aovs, len(scene.lights))
-    flip_map = M.flip_map(ref_img, img)  # both maps once per image, then averaged per region
-    ssim_map = M.ssim_map(ref_img, img)
+    # both maps once per image, then averaged per region
+    flip_map, ssim_map = (compared.flip_map(), compared.ssim_map()) if perceptual else (None, None)
+    reported = REPORTED if perceptual else tuple(k for k in REPORTED if k not in ("ssim", "flip"))
     checks: list[Check] = []
     region_data: dict[str, dict] = {}
     edges = masks["edges"]
@@ -272,12 +269,14 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         gated = [n for n in masks if n not in ("image", "edges") and masks[n].any()]
         bias_alpha = S.sidak(t["bias_alpha"], len(gated) + 1)
 
+    beyond = None
     for name in R.ORDER + tuple(k for k in masks if k not in R.ORDER):
         if name not in masks:
             continue
         m = masks[name]
         n = int(m.sum())
-        entry = {"pixels": n, "metrics": _metrics(ref_img, img, m, flip_map, ssim_map) if n else {}}
+        entry = {"pixels": n, "metrics": compared.metrics(reported, m, flip_map=flip_map, ssim_map=ssim_map)
+                 if n else {}}
         region_data[name] = entry
         if n == 0 or name == "edges":
             continue
@@ -292,7 +291,9 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
             frac = float(fail_map[inner].mean())
             # judged by what lies beyond each pixel's range: a smooth pixel (reference.conditioning) moves
             # legitimately inside it
-            rel = M.relative_mse(ref_img, cond.beyond("image", img, ref_img), mask=inner)
+            if beyond is None:  # what lies beyond each pixel's range, for every region at once
+                beyond = M.Comparison(ref_img, cond.beyond("image", img, ref_img))
+            rel = beyond.metrics(("relative_mse",), inner)["relative_mse"]
             entry["metrics"]["mismatch_fraction"] = frac
             entry["metrics"]["relative_mse_inner"] = rel
             if name != "image":
@@ -350,7 +351,9 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
                       reference={"key": reference.key, **{k: reference.meta.get(k) for k in
                                  ("mitsuba", "drjit", "variant", "created", "scene_digest")},
                                  "spp": reference.meta["images"]["exact" if mode == "exact" else "converged"]["spp"]})
-    if artifacts_dir is not None:
+    if artifacts_dir is not None and (artifacts_when == "always" or not passed):
+        if flip_map is None:
+            flip_map = compared.flip_map()
         verdict.artifacts = write_artifacts(Path(artifacts_dir), img, ref_img, fail_map, flip_map, masks,
                                             reference.conditioning if mode == "exact" else None,
                                             bad if mode == "exact" else None)
@@ -425,7 +428,7 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
         # A component is measured where it has light (on either side): elsewhere it is black on both.
         support = (ref > 0).any(-1) | (cand > 0).any(-1)
         gated_support = support & ~ill if mode == "statistical" else support  # as for the image
-        metrics = {m: M.ALL[m](ref, cand, mask=support) for m in COMPONENT_METRICS}
+        metrics = M.Comparison(ref, cand).metrics(COMPONENT_METRICS, support)
         metrics["pixels"] = int(support.sum())
         region = component_region(c)
         err = np.abs(cand.astype(np.float64) - ref).max(-1)

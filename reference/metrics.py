@@ -84,14 +84,36 @@ def psnr(reference, test, *, mask=None, peak: float = 1.0) -> float:
 
 
 def ssim_map(reference, test) -> np.ndarray:
-    """scikit-image's H x W SSIM map on the sRGB-encoded images in [0, 1] (what people see)."""
-    from skimage.metrics import structural_similarity
-
+    """The H x W SSIM map on the sRGB-encoded images in [0, 1] (what people see)."""
     r, t, _ = check_inputs(reference, test)
-    a, b = srgb_encode(r) / 255.0, srgb_encode(t) / 255.0
+    return _ssim_map8(srgb_encode(r), srgb_encode(t))
+
+
+def _box_means(a: np.ndarray, b: np.ndarray, win: int) -> np.ndarray:
+    """The means of a, b, a a, b b and a b over each pixel's win x win neighbourhood (5 x the image's
+    shape), the images mirrored at their borders (d c b a | a b c d: scipy.ndimage's 'reflect'), by running
+    sums along both axes; a zero first row and column make each window's sum a difference of two."""
+    p = win // 2
+    rest = ((0, 0),) * (a.ndim - 2)
+    pa, pb = (np.pad(np.pad(x, ((p, p), (p, p)) + rest, mode="symmetric"), ((1, 0), (1, 0)) + rest) for x in (a, b))
+    c = np.cumsum(np.stack([pa, pb, pa * pa, pb * pb, pa * pb]), axis=1)
+    c = np.cumsum(c[:, win:] - c[:, :-win], axis=2)
+    return (c[:, :, win:] - c[:, :, :-win]) / (win * win)
+
+
+def _ssim_map8(r8: np.ndarray, t8: np.ndarray) -> np.ndarray:
+    """SSIM (Wang et al. 2004) per pixel of two 8-bit images, each channel on its own, then averaged over
+    the channels: a uniform 7 x 7 window (smaller for tiny images), sample covariances, K1 = 0.01,
+    K2 = 0.03, dynamic range 1. scikit-image's structural_similarity(full=True) with those settings, to
+    1e-12 (tests/test_metrics.py), without importing it and SciPy's ndimage (most of a second a run)."""
+    a, b = r8 / 255.0, t8 / 255.0
     win = max(3, min(7, min(a.shape[:2]) // 2 * 2 - 1))
-    _, smap = structural_similarity(a, b, data_range=1.0, channel_axis=-1 if a.ndim == 3 else None,
-                                    full=True, win_size=win)
+    n = win * win
+    norm = n / (n - 1.0)
+    ux, uy, uxx, uyy, uxy = _box_means(a, b, win)
+    vx, vy, vxy = norm * (uxx - ux * ux), norm * (uyy - uy * uy), norm * (uxy - ux * uy)
+    c1, c2 = 0.01 ** 2, 0.03 ** 2
+    smap = ((2 * ux * uy + c1) * (2 * vxy + c2)) / ((ux * ux + uy * uy + c1) * (vx + vy + c2))
     return smap.mean(axis=-1) if smap.ndim == 3 else smap
 
 
@@ -109,11 +131,15 @@ def flip_map(reference, test) -> np.ndarray:
 
     Returns the H x W error map in [0, 1].
     """
+    r, t, _ = check_inputs(reference, test)
+    return _flip_map8(srgb_encode(r), srgb_encode(t))
+
+
+def _flip_map8(r8: np.ndarray, t8: np.ndarray) -> np.ndarray:
     import flip_evaluator
 
-    r, t, _ = check_inputs(reference, test)
-    a = (srgb_encode(r) / 255.0).astype(np.float32)
-    b = (srgb_encode(t) / 255.0).astype(np.float32)
+    a = (r8 / 255.0).astype(np.float32)
+    b = (t8 / 255.0).astype(np.float32)
     if a.ndim == 2:
         a, b = np.repeat(a[..., None], 3, -1), np.repeat(b[..., None], 3, -1)
     emap, _, _ = flip_evaluator.evaluate(a, b, "LDR", inputsRGB=True, applyMagma=False)
@@ -144,6 +170,73 @@ def fraction_over(reference, test, *, mask=None, threshold: float = 0.016) -> fl
     """Fraction of pixels whose largest channel error exceeds ``threshold`` (idiff's -fail, 0.016 there)."""
     r, t, m = check_inputs(reference, test, mask)
     return float("nan") if _empty(m) else float((pixel_error(r, t)[m] > threshold).mean())
+
+
+class Comparison:
+    """Two images checked and converted once, with the per-pixel maps the metrics above read; ``metrics``
+    then reads any region's values from them by its mask. The same numbers as the functions (the same
+    elements, summed in the same order), without checking, converting and differencing the whole image
+    again for every metric of every region: that was most of a gate's own time."""
+
+    def __init__(self, reference, test, *, names=("reference", "test")):
+        r, t, _ = check_inputs(reference, test, names=names)
+        d = t - r
+        self.shape = r.shape[:2]
+        self.abs = np.abs(d)
+        self.sq = d ** 2
+        self.rel = self.sq / (r * r + REL_EPS)
+        self.pixel_error = self.abs.max(axis=-1) if d.ndim == 3 else self.abs
+        self._r, self._t, self._encoded = r, t, None
+
+    @property
+    def encoded(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both images in 8-bit sRGB (srgb_encode), made once."""
+        if self._encoded is None:
+            self._encoded = (srgb_encode(self._r), srgb_encode(self._t))
+        return self._encoded
+
+    def ssim_map(self) -> np.ndarray:
+        """ssim_map(reference, test), from the encoded images made once."""
+        return _ssim_map8(*self.encoded)
+
+    def flip_map(self) -> np.ndarray:
+        """flip_map(reference, test), likewise."""
+        return _flip_map8(*self.encoded)
+
+    def metrics(self, names, mask, *, ssim_map: np.ndarray | None = None,
+                flip_map: np.ndarray | None = None) -> dict:
+        """``{name: value}`` over ``mask`` for each of ``names`` (keys of ALL at their default parameters;
+        "ssim" and "flip" read the maps given)."""
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != self.shape:
+            raise MetricInputError(f"mask must be {self.shape[0]} x {self.shape[1]}, not {m.shape}")
+        if _empty(m):
+            return {n: float("nan") for n in names}
+        out, pe = {}, None
+        for n in names:
+            if n in ("max_error", "p99_error", "fraction_over") and pe is None:
+                pe = self.pixel_error[m]
+            if n == "mae":
+                out[n] = float(self.abs[m].mean())
+            elif n in ("rmse", "psnr"):
+                e = float(np.sqrt(self.sq[m].mean()))
+                out[n] = e if n == "rmse" else (float("inf") if e == 0 else float(20 * np.log10(1.0 / e)))
+            elif n == "relative_mse":
+                out[n] = float(self.rel[m].mean())
+            elif n == "max_error":
+                out[n] = float(pe.max())
+            elif n == "p99_error":
+                out[n] = float(np.percentile(pe, 99.0))
+            elif n == "fraction_over":
+                out[n] = float((pe > 0.016).mean())
+            elif n in ("ssim", "flip"):
+                emap = ssim_map if n == "ssim" else flip_map
+                if emap is None:
+                    raise ValueError(f"metric {n!r} needs its map")
+                out[n] = float(emap[m].mean())
+            else:
+                raise ValueError(f"unknown metric {n!r} (metrics are {', '.join(ALL)})")
+        return out
 
 
 ALL = {"mae": mae, "rmse": rmse, "relative_mse": relative_mse, "psnr": psnr, "ssim": ssim, "flip": flip,

@@ -424,7 +424,7 @@ def run(paths: list[Path], opts: Options) -> dict:
     t0 = time.perf_counter()
     phases: dict[str, float] = {}
     results = {"generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-               "git_commit": git_commit(), "machine": machine(), "versions": versions(),
+               "git_commit": git_commit(), "machine": machine(), "versions": None,
                "tracer": tracer_info(opts), "scenes": []}
     with _phase(f"gate: {len(paths)} scenes, tracer and references", phases):
         bar = tqdm(paths, desc="scenes", unit="scene", disable=None, file=sys.stderr)
@@ -458,6 +458,7 @@ def run(paths: list[Path], opts: Options) -> dict:
         with _phase("stability sweeps and stress scenes", phases), contextlib.redirect_stdout(sys.stderr):
             results["stability"] = {**stability_run(), "source": "this run"}
     results["bench"] = results["speed"]["data"] if results["speed"] else None
+    results["versions"] = versions(load=False)  # after the run: what it loaded, if it loaded Mitsuba at all
     results["seconds"] = time.perf_counter() - t0
     results["phases"] = phases
     if opts.tracer is not None:  # what the suite itself took: the whole run less the tracer's own runs

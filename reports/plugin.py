@@ -118,9 +118,9 @@ class GateItem(pytest.Item):
                 cand, _, ref = external_candidate(t, scene, t.mode, folder, seed=t.seeds[0])
         except TracerError as exc:
             raise GateFailure(f"{scene.name} ({t.mode}): {t.label}: {exc}") from None
-        v = gate.evaluate(scene, cand, ref, mode=t.mode)
-        if not v.passed:  # again with artifacts: the message then names the files
-            v = gate.evaluate(scene, cand, ref, mode=t.mode, artifacts_dir=folder)
+        v = gate.evaluate(scene, cand, ref, mode=t.mode, artifacts_dir=folder, artifacts_when="failing",
+                          perceptual=False)
+        if not v.passed:  # the message names the files
             raise GateFailure(v.message() if seeds is None else f"{seeds['verdict']}:\n{v.message()}")
 
     def repr_failure(self, excinfo):
@@ -205,7 +205,9 @@ class Whitted:
                 components: dict | None = None, variance=None, label: str = "yours"):
         """The gate's verdict (reference.gate.Verdict) on ``image`` (H x W x 3 linear radiance), without
         failing the test: centers are gated exactly against a reference at the same k x k points, jittered
-        statistically (``variance``: the per-pixel variance of the image's mean, when you have it)."""
+        statistically (``variance``: the per-pixel variance of the image's mean, when you have it). Its
+        regions' metrics leave out SSIM and FLIP, which no check reads (the report shows them); a failing
+        verdict writes its images, the FLIP map included, under --whitted-out."""
         import numpy as np
 
         from reference import cache, gate, store
@@ -220,9 +222,8 @@ class Whitted:
             cand = gate.Candidate(np.asarray(image, dtype=np.float32), spp, pattern,
                                   None if variance is None else np.asarray(variance, dtype=np.float32),
                                   label=label, components=components)
-            v = gate.evaluate(s, cand, ref, mode=mode)
-            if not v.passed:
-                v = gate.evaluate(s, cand, ref, mode=mode, artifacts_dir=self.out / s.name / label / mode)
+            v = gate.evaluate(s, cand, ref, mode=mode, artifacts_dir=self.out / s.name / label / mode,
+                              artifacts_when="failing", perceptual=False)
         except (MetricInputError, ValueError, store.MissingReference) as exc:
             pytest.fail(f"{s.name}: {exc}", pytrace=False)
         return v

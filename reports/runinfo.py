@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import platform
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -35,13 +36,27 @@ def machine() -> dict:
             "simd": _core.SIMD}
 
 
-def versions() -> dict:
+NOT_LOADED = "not loaded: every reference this run used was stored"
+
+
+def versions(load: bool = True) -> dict:
+    """The versions and the Mitsuba variant. ``load=False``: a run that never needed Mitsuba (its references
+    all stored) is not made to import it only to name it (a second or more): the versions then come from
+    the installed packages, and the variant is None."""
+    from reference import integrator, store
+    common = {"integrator_version": integrator.VERSION, "translator_version": store.TRANSLATOR_VERSION,
+              "numpy": np.__version__}
+    if not load and "mitsuba" not in sys.modules:
+        from importlib.metadata import PackageNotFoundError, version
+        try:
+            mv, dv = version("mitsuba"), version("drjit")
+        except PackageNotFoundError:
+            mv = dv = None
+        return {"mitsuba": mv, "drjit": dv, "variant": None, "variant_reason": NOT_LOADED, **common}
     import drjit
     import mitsuba
 
-    from reference import integrator, store
     from reference.variant import choose
     c = choose()
     return {"mitsuba": mitsuba.__version__, "drjit": drjit.__version__, "variant": c.variant,
-            "variant_reason": c.reason, "integrator_version": integrator.VERSION,
-            "translator_version": store.TRANSLATOR_VERSION, "numpy": np.__version__}
+            "variant_reason": c.reason, **common}

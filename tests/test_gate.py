@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import refs
 import scenes
 import tracer
 from reference import gate, store
@@ -33,7 +34,7 @@ def fresh_references(update_references):
 
 def load_reference(scene):
     try:
-        return store.load(scene)
+        return refs.load(scene)
     except store.MissingReference as exc:
         pytest.fail(str(exc), pytrace=False)  # a missing baseline fails, never skips
 
@@ -51,10 +52,8 @@ def builtin_candidate(scene, mode, *, seed=0, faults=0):
 
 def check(scene, candidate, mode, artifacts=True):
     ref = load_reference(scene)
-    v = gate.evaluate(scene, candidate, ref, mode=mode)
-    if not v.passed and artifacts:
-        v = gate.evaluate(scene, candidate, ref, mode=mode, artifacts_dir=OUT / scene.name / mode)
-    return v
+    return gate.evaluate(scene, candidate, ref, mode=mode, artifacts_dir=OUT / scene.name / mode if artifacts else None,
+                         artifacts_when="failing", perceptual=False)
 
 
 @pytest.mark.parametrize("mode", ["exact", "statistical"])
@@ -114,7 +113,7 @@ FAULTS = [
 def test_gate_fails_on_a_planted_fault_and_names_the_region(name, scene_name, make, region, mode):
     scene = scenes.load(ROOT / f"scenes/canonical/{scene_name}.toml")
     ref = load_reference(scene)
-    v = gate.evaluate(scene, make(scene, mode, ref), ref, mode=mode)
+    v = gate.evaluate(scene, make(scene, mode, ref), ref, mode=mode, perceptual=False)
     assert not v.passed, f"{name}: the gate passed a wrong image\n{v.message()}"
     failed = {c.region for c in v.failures}
     if region is None:
@@ -152,6 +151,30 @@ def test_failure_writes_artifacts_and_a_useful_message(tmp_path):
     json.dumps(d)  # plain data
     assert d["passed"] is False and d["worst"]["region"] == "direct component"  # the effect whose light is wrong
     assert "light that is wrong: direct component" in msg
+    # only when failing: the same failure writes them, a passing image writes nothing
+    v = gate.evaluate(scene, cand, ref, mode="exact", artifacts_dir=tmp_path / "f", artifacts_when="failing")
+    assert Path(v.artifacts["fail_png"]).is_file()
+    v = gate.evaluate(scene, builtin_candidate(scene, "exact"), ref, mode="exact", artifacts_dir=tmp_path / "p",
+                      artifacts_when="failing")
+    assert v.passed and not v.artifacts and not (tmp_path / "p").exists()
+    with pytest.raises(ValueError, match="artifacts_when must be"):
+        gate.evaluate(scene, cand, ref, mode="exact", artifacts_dir=tmp_path, artifacts_when="sometimes")
+
+
+@pytest.mark.parametrize("mode", ["exact", "statistical"])
+def test_the_verdict_without_perceptual_metrics_is_the_same_verdict(mode, tmp_path):
+    """perceptual=False leaves SSIM and FLIP out of the regions' metrics and changes nothing else: every check,
+    the evidence and the diagnosis' inputs are the same; artifacts still include the FLIP map."""
+    scene = scenes.load(ROOT / "scenes/canonical/glass_sphere.toml")
+    ref = load_reference(scene)
+    cand = builtin_candidate(scene, mode, faults=tracer.FAULTS["constant_fresnel"])
+    full = gate.evaluate(scene, cand, ref, mode=mode).to_dict()
+    lean = gate.evaluate(scene, cand, ref, mode=mode, perceptual=False, artifacts_dir=tmp_path).to_dict()
+    assert not full["passed"] and full["checks"] == lean["checks"] and full["summary"] == lean["summary"]
+    for name, region in full["regions"].items():
+        assert "ssim" in region["metrics"] and "flip" in region["metrics"]
+        assert lean["regions"][name]["metrics"] == {k: v for k, v in region["metrics"].items() if k not in ("ssim", "flip")}
+    assert Path(lean["artifacts"]["flip_png"]).stat().st_size > 0
 
 
 def test_gate_refuses_a_nan_image():

@@ -136,3 +136,24 @@ def test_regions_from_aovs():
     wide = R.regions(aov)["background"]
     assert wide[:, 5].all() and wide.sum() == h
     assert R.iou(m["shadow"], m["shadow"]) == 1.0 and R.iou(m["shadow"], ~m["shadow"]) == 0.0
+
+
+@pytest.mark.parametrize("shape", [(192, 256, 3), (9, 5, 3), (40, 30)])
+def test_ssim_map_is_scikit_images(shape):
+    """The SSIM map is scikit-image's structural_similarity (uniform 7 x 7 window, sample covariance,
+    reflected borders) on the 8-bit sRGB images, averaged over the channels, to rounding."""
+    from skimage.metrics import structural_similarity
+
+    from scenes.images import srgb_encode
+    g = np.random.default_rng(11)
+    a = g.random(shape)
+    b = np.clip(a + g.normal(0, 0.05, shape), 0, 1)
+    b[: shape[0] // 3] = a[: shape[0] // 3]  # identical rows too: SSIM 1 there
+    a8, b8 = srgb_encode(a), srgb_encode(b)
+    win = max(3, min(7, min(shape[:2]) // 2 * 2 - 1))
+    _, want = structural_similarity(a8 / 255.0, b8 / 255.0, data_range=1.0, full=True, win_size=win,
+                                    channel_axis=-1 if len(shape) == 3 else None)
+    want = want.mean(-1) if want.ndim == 3 else want
+    got = M.ssim_map(a, b)
+    assert got.shape == shape[:2] and np.abs(got - want).max() < 1e-12
+    assert M.ssim(a, b) < 1 and M.ssim(a, a) == pytest.approx(1.0, abs=1e-12)
