@@ -88,6 +88,7 @@ def test_the_recorder_ab_links_one_render_compile_twice_and_renders_the_same_ima
     assert r.returncode != 0 and "built without the recorder" in r.stderr, r.stderr[-1500:]
 
 
+@pytest.mark.slow
 def test_benchmark_against_an_unknown_revision_says_so_in_one_line(tmp_path):
     out = tmp_path / "bench.json"
     r = run("-m", "reports.bench", "--skip", "equal", "--skip", "error", "--skip", "scaling", "--skip", "embree",
@@ -201,6 +202,7 @@ def test_targets_are_judged_by_the_medians_and_show_the_best_of_beside_them():
     assert tp["met"]
 
 
+@pytest.mark.slow
 def test_identity_check_names_the_outputs_that_differ(tmp_path, monkeypatch, capsys):
     """python -m reports.identity REV through its real worker protocol, against a "revision" whose renders
     square every mirror's reflectance: mirror_sphere's outputs are listed, hard_shadow (no mirror) is not,

@@ -9,9 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import refs
 import scenes
 import tracer
-from reference import diagnosis, evidence, gate, store
+from reference import diagnosis, evidence, gate
 
 import faults
 from test_gate import ROOT, builtin_candidate
@@ -19,8 +20,8 @@ from test_gate import ROOT, builtin_candidate
 
 def verdict(scene_name, mode, faults):
     s = scenes.load(ROOT / f"scenes/canonical/{scene_name}.toml")
-    ref = store.load(s)
-    return gate.evaluate(s, builtin_candidate(s, mode, faults=faults), ref, mode=mode)
+    ref = refs.load(s)
+    return gate.evaluate(s, builtin_candidate(s, mode, faults=faults), ref, mode=mode, perceptual=False)
 
 
 @pytest.mark.parametrize("fault,scene_name,mode,step", [
@@ -45,10 +46,10 @@ def test_a_passing_verdict_has_no_step_and_a_run_of_passes_says_so():
 
 def test_an_srgb_encoded_image_is_the_encoding_step():
     s = scenes.load(ROOT / "scenes/canonical/directional_sun.toml")
-    ref = store.load(s)
+    ref = refs.load(s)
     from scenes.images import srgb_encode
     img = (srgb_encode(ref.exact) / 255.0).astype(np.float32)
-    v = gate.evaluate(s, gate.Candidate(img, 4), ref, mode="exact")
+    v = gate.evaluate(s, gate.Candidate(img, 4), ref, mode="exact", perceptual=False)
     assert v.diagnosis().step == "encoding" and "sRGB" in v.diagnosis().why
 
 
@@ -134,7 +135,7 @@ def test_light_brighter_by_other_causes_is_not_read_as_srgb():
     """sRGB decodes back to the reference itself; light made brighter by a fault (here by its distance
     squared, as a point light without its 1/r^2 falloff) only comes closer when decoded."""
     s = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
-    ref = store.load(s, kinds=("exact",)).exact.astype(np.float64)
+    ref = refs.load(s, kinds=("exact",)).exact.astype(np.float64)
     from scenes.images import srgb_encode
     y, x = np.mgrid[0:ref.shape[0], 0:ref.shape[1]]
     r2 = (1 + ((x - 128.0) ** 2 + (y - 40.0) ** 2) / 4000.0)[..., None]
@@ -147,7 +148,7 @@ def test_outlines_name_the_kind_of_shape_whose_outline_fails():
     outlines (a rectangle too wide); the same next to the sphere: the sphere's."""
     from scipy import ndimage
     s = scenes.load(ROOT / "scenes/canonical/hard_shadow.toml")
-    aovs = store.load(s, kinds=("exact",)).aovs
+    aovs = refs.load(s, kinds=("exact",)).aovs
     k, pure = evidence._first_shape(aovs)
     kinds = np.array([sh.kind for sh in s.shapes])
     for kind in ("rectangle", "sphere"):

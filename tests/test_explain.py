@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import refs
 import scenes
 import tracer
-from reference import gate, store
+from reference import gate
 from reports.explain import explain, explain_many
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,7 +53,7 @@ def with_ior(scene, ior):
 def test_components_add_up_to_the_image_in_both_renderers(name):
     s = load(name)
     r = tracer.render(s)
-    ref = store.load(s)
+    ref = refs.load(s)
     for label, image, comps in (("tracer", r.image, r.components), ("reference exact", ref.exact, ref.components),
                                 ("reference converged", ref.converged, ref.converged_components)):
         assert set(comps) == set(tracer.COMPONENTS), label
@@ -115,7 +116,7 @@ def _planted(scene_name, how, mode):
 @pytest.mark.parametrize("name,scene_name,how,failing,worst,node", FAULTS, ids=IDS)
 def test_a_planted_fault_fails_the_component_whose_light_it_breaks(name, scene_name, how, failing, worst, node, mode):
     s, _, cand = _planted(scene_name, how, mode)
-    v = gate.evaluate(s, cand, store.load(s), mode=mode)
+    v = gate.evaluate(s, cand, refs.load(s), mode=mode, perceptual=False)
     assert not v.passed
     got = {c.component for c in v.failures if c.component}
     assert got == failing, f"{name}: components failing {sorted(got)}, expected {sorted(failing)}\n{v.message()}"
@@ -130,7 +131,7 @@ def test_a_correct_tracer_passes_every_component_check():
     for name in ("glass_sphere", "whitted_1980", "facing_mirrors"):
         s = load(name)
         for mode in ("exact", "statistical"):
-            v = gate.evaluate(s, candidate(s, mode), store.load(s), mode=mode)
+            v = gate.evaluate(s, candidate(s, mode), refs.load(s), mode=mode, perceptual=False)
             comp = [c for c in v.checks if c.component]
             assert comp and all(c.passed for c in comp), v.message()
 
@@ -139,7 +140,7 @@ def test_components_that_do_not_add_up_fail_the_gate():
     s = load("glass_sphere")
     cand = candidate(s, "exact")
     cand.components = dict(cand.components, direct=cand.components["direct"] * 1.5 + 0.01)
-    v = gate.evaluate(s, cand, store.load(s), mode="exact")
+    v = gate.evaluate(s, cand, refs.load(s), mode="exact", perceptual=False)
     assert not v.passed
     names = {(c.region, c.metric) for c in v.failures}
     assert ("image", "component_sum_mismatch_fraction") in names and ("direct component", "mismatch_fraction") in names
@@ -151,7 +152,7 @@ def test_a_component_with_nan_is_refused_with_one_line():
     cand.components["refraction"][3, 4, 1] = np.nan
     from reference.metrics import MetricInputError
     with pytest.raises(MetricInputError, match="refraction component has 1 non-finite pixels"):
-        gate.evaluate(s, cand, store.load(s), mode="exact")
+        gate.evaluate(s, cand, refs.load(s), mode="exact")
 
 
 # ---- the recorded trees are what renders -------------------------------------------------------------------
@@ -176,7 +177,7 @@ def test_the_references_recorded_radiance_is_its_rendered_value():
     from reference.raytree import ray_trees
     for name in ("whitted_1980", "cornell_box", "glass_sphere"):
         s = load(name)
-        ref = store.load(s)
+        ref = refs.load(s)
         k = 2  # the stored exact reference: 2 x 2 centres per pixel
         assert s.render.spp == k * k
         rng = np.random.default_rng(3)
@@ -202,7 +203,7 @@ def test_a_correct_tracer_and_the_reference_have_the_same_tree():
 @pytest.mark.parametrize("name,scene_name,how,failing,worst,node", FAULTS, ids=IDS)
 def test_explain_marks_the_faults_node_on_a_pixel_the_gate_names(name, scene_name, how, failing, worst, node):
     s, ts, cand = _planted(scene_name, how, "exact")
-    v = gate.evaluate(s, cand, store.load(s), mode="exact")
+    v = gate.evaluate(s, cand, refs.load(s), mode="exact", perceptual=False)
     pixels = v.worst_pixels[gate.component_region(worst)]
     assert pixels, v.message()
     e = explain(s, *pixels[0], sample=None, faults=how.get("faults", 0), tracer_scene=ts)
@@ -244,6 +245,7 @@ def test_explain_command_prints_both_trees_and_the_first_divergence():
     (["scenes/canonical/nothing.toml", "5", "5"], "nothing.toml"),
     (["scenes/canonical/glass_sphere.toml", "5", "5", "--spp", "3", "--pattern", "centers"], "spp"),
 ])
+@pytest.mark.slow
 def test_explain_refuses_bad_input_with_one_line(args, needle):
     r = run(*args)
     assert r.returncode == 2, (r.stdout, r.stderr)
@@ -266,7 +268,7 @@ def test_explain_reads_every_stress_scene(path):
     # scene the gate passes.
     from reports.explain import format_text
     s = scenes.load(path)
-    ref = store.load(s, kinds=("exact",))
+    ref = refs.load(s, kinds=("exact",))
     rng = np.random.default_rng(7)
     pix = [(int(x), int(y)) for x, y in rng.integers(0, [s.camera.width, s.camera.height], size=(6, 2))]
     for e in explain_many(s, pix, sample=None):
@@ -280,7 +282,7 @@ def test_explain_reads_every_stress_scene(path):
 
 def test_explain_says_when_a_pixel_is_ill_conditioned():
     s = load("whitted_1980")
-    cond = store.load(s, kinds=("exact",)).conditioning
+    cond = refs.load(s, kinds=("exact",)).conditioning
     ys, xs = np.nonzero(cond.offset)
     e = explain(s, int(xs[0]), int(ys[0]), sample=None)
     assert e["conditioning"]["ill"] and "offset" in e["conditioning"]["causes"]

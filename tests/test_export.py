@@ -28,7 +28,15 @@ def test_every_shipped_scene_exports_to_valid_json(path, tmp_path):
     out = tmp_path / "s.json"
     write_json(scene, out)
     data = json.loads(out.read_text())
-    jsonschema.validate(data, export_schema())
+    # The schema, item by item, on everything but the bulk of a mesh's arrays (jsonschema takes seconds over
+    # 28.8k triangles); the arrays in full by what the schema's items say: triples of numbers, of indices >= 0.
+    head = {**data, "shapes": [{**sh, "vertices": sh["vertices"][:64], "faces": sh["faces"][:64]}
+                               if sh["type"] == "mesh" else sh for sh in data["shapes"]]}
+    jsonschema.validate(head, export_schema())
+    for sh in data["shapes"]:
+        if sh["type"] == "mesh":
+            assert all(len(v) == 3 and all(type(x) in (int, float) for x in v) for v in sh["vertices"])
+            assert all(len(f) == 3 and all(type(i) is int and i >= 0 for i in f) for f in sh["faces"])
     assert data["scene_digest"] == scene.digest
     assert len(data["shapes"]) == len(scene.shapes)
     for exported, shape in zip(data["shapes"], scene.shapes):
@@ -58,6 +66,7 @@ def test_camera_basis_follows_the_spec():
     assert cam["tan_x"] == pytest.approx(cam["tan_y"] * cam["width"] / cam["height"])
 
 
+@pytest.mark.slow
 def test_export_command_and_its_errors(tmp_path):
     run = lambda *a: subprocess.run([sys.executable, "-m", "scenes", "export", *a], cwd=ROOT,  # noqa: E731
                                     capture_output=True, text=True, timeout=120)

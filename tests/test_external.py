@@ -121,8 +121,20 @@ NUMPY_FAULTS = [
 ]
 
 
-@pytest.mark.parametrize("fault,scene_name,mode,region,components", NUMPY_FAULTS,
-                         ids=[f"{f[0]}-{f[2]}" for f in NUMPY_FAULTS])
+# `make test` runs a sample of the table (each region, both modes, the three confined faults); the rest are
+# test-all's, as the fault table's are (docs/testing.md)
+NUMPY_SAMPLE = {"reflect_off_axis-exact", "no_shadows-statistical", "eta_inverted-statistical",
+                "fresnel_grazing_clamp-exact", "tir_near_critical-exact", "shadow_near_ignored-exact"}
+
+
+def sampled(rows, ids, sample):
+    """The table's rows as parameters, those outside ``sample`` marked exhaustive."""
+    assert sample <= set(ids), sample - set(ids)
+    return [pytest.param(*r, id=i, marks=() if i in sample else pytest.mark.exhaustive) for r, i in zip(rows, ids)]
+
+
+@pytest.mark.parametrize("fault,scene_name,mode,region,components",
+                         sampled(NUMPY_FAULTS, [f"{f[0]}-{f[2]}" for f in NUMPY_FAULTS], NUMPY_SAMPLE))
 @pytest.mark.slow
 def test_planted_faults_in_the_numpy_example_fail_in_the_right_region(fault, scene_name, mode, region, components,
                                                                        tmp_path):
@@ -243,7 +255,7 @@ def test_an_srgb_encoded_image_is_named_as_such(tmp_path):
     t = external.Tracer(BAD.replace("{mode}", "srgb"), pattern="centers")
     img, _ = t.render(scene, tmp_path, spp=4)
     ref = cache.exact_reference(scene, 4)
-    v = gate.evaluate(scene, gate.Candidate(img, 4), ref, mode="exact")
+    v = gate.evaluate(scene, gate.Candidate(img, 4), ref, mode="exact", perceptual=False)
     assert not v.passed and v.diagnosis().step == "encoding" and "sRGB-encoded" in v.diagnosis().why
     from reference import evidence
     assert not evidence.encoding(ref.exact * 1.01, ref.exact)["srgb"]
@@ -326,7 +338,7 @@ def test_exact_references_at_other_spp_are_made_once_and_cached(tmp_path, monkey
     assert np.array_equal(cache.exact_reference(scene, 9).exact, refs[0].exact)
     import tracer
     r = tracer.render(scene, spp=9)
-    v = gate.evaluate(scene, gate.Candidate(r.image, 9), refs[0], mode="exact")
+    v = gate.evaluate(scene, gate.Candidate(r.image, 9), refs[0], mode="exact", perceptual=False)
     assert v.passed and v.reference["spp"] == 9, v.message()
 
 

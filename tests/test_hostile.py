@@ -83,16 +83,22 @@ def test_a_detached_child_is_killed_when_its_scene_ends(tmp_path):
     assert not alive(m)
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_tracer_too(tmp_path):
     m, sleeper = marker_sleep(120)
     p = subprocess.Popen([PY, "-m", "reports", str(SCENE), "--out", str(tmp_path / "r"), "--path-spp", "0",
                           "--no-sweeps", "--tracer-cmd", f"{sleeper}; {BUILTIN}"], cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint,
                          env={**os.environ, "WHITTED_CACHE": str(tmp_path / "cache")})
-    deadline = time.monotonic() + 60
-    while not alive(m, but=p.pid) and time.monotonic() < deadline:  # the job's own command line holds it too
-        time.sleep(0.2)
-    assert alive(m, but=p.pid), "the tracer never started"
+    # The job starts the tracer within 2 s here, 15 s with the machine loaded three times over; the wait is
+    # long because a CI machine shared with other work has been slower still, and it ends when the job does.
+    deadline = time.monotonic() + 300
+    while not alive(m, but=p.pid) and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)  # (the job's own command line holds the marker too, hence but=)
+    if not alive(m, but=p.pid):
+        p.kill()
+        out, err = p.communicate(timeout=30)
+        pytest.fail(f"the tracer never started (job exit {p.returncode}):\n{out[-2000:]}\n{err[-2000:]}")
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=30)
     assert p.returncode == 130 and "Traceback" not in err, err[-2000:]
@@ -117,6 +123,7 @@ def test_megabytes_of_output_are_not_kept(tmp_path):
     assert peak_mb < 500, f"peak RSS {peak_mb:.0f} MB"
 
 
+@pytest.mark.slow
 def test_control_characters_from_the_tracer_never_reach_the_console(tmp_path):
     r, results = main_job(tmp_path, "printf 'bad \\033[31mred\\007 \\000nul\\n' >&2; exit 3 # {out} {scene}", "--pattern",
                           "centers", "--no-sweeps", scenes_=[SCENE])
@@ -136,6 +143,7 @@ def exr_declaring(path, width, height):
     open(path, "wb").write(bytes(data))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("w,h", [(8000, 6000), (100000, 100000)])
 def test_an_exr_that_declares_a_huge_size_is_refused_from_its_header(w, h, tmp_path):
     bad = tmp_path / "huge.exr"
@@ -199,6 +207,7 @@ def test_a_malformed_placeholder_is_one_line_and_exit_2_before_anything_runs(cmd
     assert (out / "keep.txt").read_text() == "the old report"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("value", ["inf", "nan", "-1", "1e9"])
 def test_a_timeout_that_bounds_nothing_is_refused(value, tmp_path):
     r = subprocess.run([PY, "-m", "reports", str(SCENE), "--out", str(tmp_path / "r"), "--tracer-cmd", BUILTIN,
@@ -300,6 +309,7 @@ def test_the_old_report_stays_whole_until_the_new_one_is_complete(tmp_path):
     assert (out / "results.json").read_text() != before
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", ["-1", "1e20", "18446744073709551616"])
 def test_explain_refuses_a_seed_out_of_range_in_one_line(seed):
     r = subprocess.run([PY, "-m", "reports", "explain", str(SCENE), "10", "10", "--pattern", "jittered", "--seed",
@@ -308,6 +318,7 @@ def test_explain_refuses_a_seed_out_of_range_in_one_line(seed):
     assert "--seed" in r.stderr.strip().splitlines()[-1]  # argparse's usage line may come first for 1e20
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("label", ["../../victim", "a/b", "", "x" * 65, "é"])
 def test_the_plugin_refuses_a_tracer_label_that_is_a_path(label, tmp_path):
     victim = tmp_path / "victim.exr"
@@ -395,6 +406,7 @@ def export(tmp_path, *args):
                           timeout=300)
 
 
+@pytest.mark.slow
 def test_mitsuba_xml_escapes_every_name_and_overwrites_nothing_unasked(tmp_path):
     import xml.etree.ElementTree as ET
     knot = ROOT / "scenes/canonical/mesh_knot.toml"
@@ -423,6 +435,7 @@ def test_mitsuba_xml_escapes_every_name_and_overwrites_nothing_unasked(tmp_path)
     assert r.returncode == 2 and "both --json and --mitsuba-xml" in r.stderr and not both.exists()
 
 
+@pytest.mark.slow
 def test_junit_xml_stays_well_formed_whatever_the_tracer_prints(tmp_path):
     import xml.etree.ElementTree as ET
     j = tmp_path / "j.xml"

@@ -211,7 +211,8 @@ def test_fresh_mitsuba_render_agrees_with_stored_converged(name, mi_variant):
     s = scenes.load(ROOT / f"scenes/canonical/{name}.toml")
     ref = store.load(s)
     m = render_whitted(s, spp=16, pattern="jittered", seed=4242)
-    v = gate.evaluate(s, gate.Candidate(m.image, 16, "jittered", None, label="mitsuba"), ref, mode="statistical")
+    v = gate.evaluate(s, gate.Candidate(m.image, 16, "jittered", None, label="mitsuba"), ref, mode="statistical",
+                      perceptual=False)
     assert v.passed, v.message()
 
 
@@ -249,6 +250,7 @@ def test_interrupted_update_keeps_the_old_reference(tmp_path, monkeypatch):
     assert store.load(s).exact.shape == (192, 256, 3)
 
 
+@pytest.mark.slow
 def test_update_refuses_to_overwrite_fresh_references():
     r = subprocess.run([sys.executable, "-m", "reference", "update", "scenes/canonical/hard_shadow.toml"],
                        cwd=ROOT, capture_output=True, text=True)

@@ -129,6 +129,7 @@ def test_inline_meshes_are_bounded():
     refused(scene_text(inline), "shapes[0].faces", "limit of 100000")
 
 
+@pytest.mark.slow
 def test_a_fifo_a_device_and_a_folder_are_refused_at_once(tmp_path):
     fifo = tmp_path / "scene.toml"
     os.mkfifo(fifo)
@@ -159,6 +160,7 @@ def cli(*args, timeout=120):
                           text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_cli_refuses_bad_seeds_and_output_names(tmp_path):
     scene = ROOT / "scenes/canonical/hard_shadow.toml"
     for args, needle in (((scene, "-o", tmp_path / "a.exr", "--seed", 2 ** 63), "--seed"),
@@ -177,6 +179,7 @@ def test_a_failed_second_output_leaves_no_first_one(tmp_path):
     assert not (tmp_path / "a.exr").exists() and not list(tmp_path.glob("*.exr"))
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_render_at_once(tmp_path):
     scene = ROOT / "scenes/canonical/mesh_knot.toml"
     p = subprocess.Popen([PY, "-m", "tracer", "render", str(scene), "-o", str(tmp_path / "k.exr"), "--spp", "40000",
@@ -220,7 +223,8 @@ def test_the_gate_refuses_a_non_finite_variance():
     var = r.variance.copy()
     var[3, 3] = np.inf
     with pytest.raises(MetricInputError, match="variance"):
-        gate.evaluate(s, gate.Candidate(r.image, 16, "jittered", var), store.load(s), mode="statistical")
+        gate.evaluate(s, gate.Candidate(r.image, 16, "jittered", var), store.load(s), mode="statistical",
+                      perceptual=False)
 
 
 def test_a_checker_of_tiny_squares_renders_without_integer_overflow():

@@ -62,6 +62,7 @@ def report(tmp_path_factory):
     return index, results
 
 
+@pytest.mark.slow
 def test_results_json_is_the_data_behind_the_page(report):
     index, results = report
     data = json.loads((index.parent / "results.json").read_text())
@@ -90,6 +91,7 @@ def test_refuses_to_replace_a_folder_it_did_not_make(tmp_path):
     assert (tmp_path / "thesis.tex").read_text() == "precious"
 
 
+@pytest.mark.slow
 @pytest.mark.browser
 def test_report_in_a_real_browser(report):
     if not Path(CHROMIUM).exists():

@@ -219,6 +219,7 @@ def test_symlink_out_of_folder_is_refused(tmp_path):
         scenes.load(p)
 
 
+@pytest.mark.slow
 def test_check_cli(tmp_path):
     good = scenes.canonical()[0]
     bad = tmp_path / "bad.toml"

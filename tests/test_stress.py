@@ -68,7 +68,8 @@ def test_stress_scene_against_mitsuba(path):
     except store.MissingReference as exc:
         pytest.fail(str(exc), pytrace=False)
     r = tracer.render(s)
-    v = gate.evaluate(s, gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs), ref, mode="exact")
+    v = gate.evaluate(s, gate.Candidate(r.image, r.spp, r.pattern, r.variance, r.aovs), ref, mode="exact",
+                      perceptual=False)
     expected = gate.expected_difference(s.name)
     if expected:
         assert not v.passed, (f"{s.name} now agrees with Mitsuba: remove its expected_difference from "

@@ -23,6 +23,7 @@ def run_whitted(*args, cwd=ROOT, env=None, timeout=600):
                           env={**os.environ, **(env or {})})
 
 
+@pytest.mark.slow
 def test_the_command_lists_its_subcommands_and_each_has_help():
     from reports.cli import COMMANDS
     r = run_whitted("--help")
@@ -36,6 +37,7 @@ def test_the_command_lists_its_subcommands_and_each_has_help():
     assert "0 (none) for --tracer-cmd" in gate_help  # the default that differs for another tracer, said
 
 
+@pytest.mark.slow
 def test_usage_errors_exit_2_and_a_failed_check_exits_1(tmp_path):
     r = run_whitted("expalin")
     assert r.returncode == 2 and "did you mean 'explain'" in r.stderr
@@ -54,6 +56,7 @@ def test_usage_errors_exit_2_and_a_failed_check_exits_1(tmp_path):
     assert run_whitted("references", "status", SCENE).returncode == 0
 
 
+@pytest.mark.slow
 def test_export_writes_json_and_the_mitsuba_scene_in_one_command(tmp_path):
     import xml.etree.ElementTree as ET
     r = run_whitted("export", SCENE, "--json", tmp_path / "s.json", "--mitsuba-xml", tmp_path / "s.xml")
@@ -220,6 +223,7 @@ def test_preview_writes_one_png_of_the_regions_lights_and_camera(tmp_path):
     assert (tmp_path / "out/preview/s.png").is_file()
 
 
+@pytest.mark.slow
 def test_a_command_run_from_another_checkout_says_which_suite_it_runs(tmp_path):
     (tmp_path / "pyproject.toml").write_text('[project]\nname = "whitted-suite"\n')
     (tmp_path / "sub").mkdir()
@@ -231,6 +235,7 @@ def test_a_command_run_from_another_checkout_says_which_suite_it_runs(tmp_path):
     assert "another checkout" not in run_whitted("--version", cwd=tmp_path).stderr
 
 
+@pytest.mark.slow
 def test_preview_and_references_refuse_outputs_they_cannot_write_in_one_line(tmp_path):
     scene = tmp_path / "s.toml"
     scene.write_text(AUTHOR_SCENE)

@@ -380,6 +380,7 @@ def run_cli(*args, cwd=ROOT):
     return subprocess.run([sys.executable, "-m", "tracer", *map(str, args)], capture_output=True, text=True, cwd=cwd)
 
 
+@pytest.mark.slow
 def test_cli_renders_exr_and_png(tmp_path):
     from scenes.images import read_exr
     exr, png = tmp_path / "o.exr", tmp_path / "o.png"
@@ -393,6 +394,7 @@ def test_cli_renders_exr_and_png(tmp_path):
     assert again.returncode == 2 and "--force" in again.stderr  # nothing overwritten unasked
 
 
+@pytest.mark.slow
 def test_cli_bad_scene_gets_the_loaders_message(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(analytic.closed_sphere().replace("radius = 1.0", "radius = -1.0"))
@@ -447,6 +449,7 @@ def test_core_releases_the_gil():
     assert r["seconds"] > 0.05 and len(during) > 10  # Python ran while the core rendered
 
 
+@pytest.mark.slow
 def test_cli_ctrl_c_stops_cleanly_and_writes_nothing(tmp_path):
     import signal
     import time

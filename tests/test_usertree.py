@@ -13,7 +13,7 @@ from reference import external, store, usertree
 from reference.raytree import ray_trees
 from reports import explain
 
-from test_external import NUMPY, PY, ROOT, main_job
+from test_external import NUMPY, PY, ROOT, main_job, sampled
 
 TREE = (f"{PY} {ROOT}/examples/numpy_whitted.py {{scene_json}} /dev/null --spp {{spp}} --pattern {{pattern}} "
         f"--tree {{tree}} --pixel {{x}} {{y}} --sample {{sample}}")
@@ -34,6 +34,7 @@ def pixels_of(scene, aov, n=3):
 
 @pytest.mark.parametrize("name,aov", [("glass_sphere", "refr"), ("mirror_sphere", "refl"), ("two_lights", "diffuse"),
                                       ("whitted_1980", "refr")])
+@pytest.mark.slow
 def test_a_correct_tracers_tree_agrees_with_the_reference(name, aov, tmp_path):
     scene = scenes.load(ROOT / f"scenes/canonical/{name}.toml")
     for x, y in pixels_of(scene, aov):
@@ -45,6 +46,7 @@ def test_a_correct_tracers_tree_agrees_with_the_reference(name, aov, tmp_path):
         assert np.allclose(yours["value"], ref["value"], rtol=1e-3, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_the_examples_trees_follow_the_schema(tmp_path):
     import jsonschema  # the test extra (whitted-suite[test])
     schema = json.loads((ROOT / "scenes/raytree.schema.json").read_text())
@@ -108,8 +110,12 @@ TREE_FAULTS = [
 ]
 
 
+# `make test`: one fault for each kind of node (camera, reflected, refracted, shadow); the rest are test-all's
+TREE_SAMPLE = {"half_pixel", "reflect_off_axis", "eta_inverted", "no_shadows"}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("fault,scene_name,node", TREE_FAULTS, ids=[f[0] for f in TREE_FAULTS])
+@pytest.mark.parametrize("fault,scene_name,node", sampled(TREE_FAULTS, [f[0] for f in TREE_FAULTS], TREE_SAMPLE))
 def test_the_first_divergence_of_your_own_tree_lands_on_the_broken_node(fault, scene_name, node, tmp_path):
     r, results = main_job(tmp_path, NUMPY + f" --fault {fault}", "--pattern", "centers", "--label", "numpy",
                           "--tree-cmd", TREE + f" --fault {fault}",
