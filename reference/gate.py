@@ -155,8 +155,6 @@ def jsonable(x):
     return x
 
 
-
-
 def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "exact",
              limits: dict | None = None, artifacts_dir: Path | None = None,
              artifacts_when: str = "always", perceptual: bool = True) -> Verdict:
@@ -193,7 +191,7 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         cond = reference.conditioning
         ill = cond.ill
         tol = t["atol"] + t["rtol"] * np.abs(ref_img)
-        differs = (np.abs(img.astype(np.float64) - ref_img) > tol).any(axis=-1)
+        differs = (compared.abs > tol).any(axis=-1)
         # A pixel mismatches when its value lies outside the range that the reference took under the
         # choices a correct tracer may make (reference/conditioning.py), beyond the tolerance: a value one
         # of them gives, computed in another precision, is fine.
@@ -320,7 +318,7 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
                                    candidate.components, _reference_components(reference, mode), comp_fail)
     summary["scene"] = scene_features(scene)
     # For each failing check, the pixels that fail it worst (largest error first): what explain is run on.
-    err = np.abs(img.astype(np.float64) - ref_img).max(-1)
+    err = compared.pixel_error
     worst_pixels: dict[str, list] = {}
     for c in checks:
         if c.passed or c.region in worst_pixels:
@@ -428,10 +426,11 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
         # A component is measured where it has light (on either side): elsewhere it is black on both.
         support = (ref > 0).any(-1) | (cand > 0).any(-1)
         gated_support = support & ~ill if mode == "statistical" else support  # as for the image
-        metrics = M.Comparison(ref, cand).metrics(COMPONENT_METRICS, support)
+        compared = M.Comparison(ref, cand)
+        metrics = compared.metrics(COMPONENT_METRICS, support)
         metrics["pixels"] = int(support.sum())
         region = component_region(c)
-        err = np.abs(cand.astype(np.float64) - ref).max(-1)
+        err = compared.pixel_error
         if mode == "exact":
             # In the units of its pixel: the image's own tolerance (atol + rtol x |pixel|). Against the
             # component's own value a pixel on the edge of the image's tolerance would fail here and not
