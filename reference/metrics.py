@@ -6,6 +6,8 @@ metrics are the largest absolute channel difference, as idiff does.
 """
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from scenes.images import srgb_encode
@@ -46,41 +48,27 @@ def check_inputs(reference, test, mask=None, *, names=("reference", "test")):
     return out[0], out[1], mask
 
 
-def _pixels(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    return a[mask]
-
-
-def pixel_error(reference, test) -> np.ndarray:
-    """H x W map of the largest absolute channel difference."""
-    d = np.abs(np.asarray(test, np.float64) - np.asarray(reference, np.float64))
-    return d.max(axis=-1) if d.ndim == 3 else d
-
-
 def _empty(mask):
     return not mask.any()
 
 
 def mae(reference, test, *, mask=None) -> float:
     """Mean absolute error over the masked pixels and all channels."""
-    r, t, m = check_inputs(reference, test, mask)
-    return float("nan") if _empty(m) else float(np.abs(_pixels(t - r, m)).mean())
+    return Comparison(reference, test).metric("mae", mask)
 
 
 def rmse(reference, test, *, mask=None) -> float:
-    r, t, m = check_inputs(reference, test, mask)
-    return float("nan") if _empty(m) else float(np.sqrt((_pixels(t - r, m) ** 2).mean()))
+    return Comparison(reference, test).metric("rmse", mask)
 
 
 def relative_mse(reference, test, *, mask=None, eps: float = REL_EPS) -> float:
     """mean((test - ref)^2 / (ref^2 + eps)); scale-aware, and well-defined on black pixels."""
-    r, t, m = check_inputs(reference, test, mask)
-    return float("nan") if _empty(m) else float((_pixels((t - r) ** 2 / (r * r + eps), m)).mean())
+    return Comparison(reference, test).metric("relative_mse", mask, eps=eps)
 
 
 def psnr(reference, test, *, mask=None, peak: float = 1.0) -> float:
     """PSNR in dB against a fixed peak (1.0: display white); inf for identical images."""
-    e = rmse(reference, test, mask=mask)
-    return float("inf") if e == 0 else float(20 * np.log10(peak / e))
+    return Comparison(reference, test).metric("psnr", mask, peak=peak)
 
 
 def ssim_map(reference, test) -> np.ndarray:
@@ -157,36 +145,49 @@ def flip(reference, test, *, mask=None, error_map: np.ndarray | None = None) -> 
 
 
 def max_error(reference, test, *, mask=None) -> float:
-    r, t, m = check_inputs(reference, test, mask)
-    return float("nan") if _empty(m) else float(pixel_error(r, t)[m].max())
+    return Comparison(reference, test).metric("max_error", mask)
 
 
 def percentile_error(reference, test, *, mask=None, q: float = 99.0) -> float:
-    r, t, m = check_inputs(reference, test, mask)
-    return float("nan") if _empty(m) else float(np.percentile(pixel_error(r, t)[m], q))
+    return Comparison(reference, test).metric("p99_error", mask, q=q)
 
 
 def fraction_over(reference, test, *, mask=None, threshold: float = 0.016) -> float:
     """Fraction of pixels whose largest channel error exceeds ``threshold`` (idiff's -fail, 0.016 there)."""
-    r, t, m = check_inputs(reference, test, mask)
-    return float("nan") if _empty(m) else float((pixel_error(r, t)[m] > threshold).mean())
+    return Comparison(reference, test).metric("fraction_over", mask, threshold=threshold)
 
 
 class Comparison:
-    """Two images checked and converted once, with the per-pixel maps the metrics above read; ``metrics``
-    then reads any region's values from them by its mask. The same numbers as the functions (the same
-    elements, summed in the same order), without checking, converting and differencing the whole image
-    again for every metric of every region: that was most of a gate's own time."""
+    """Two images checked and converted once, with the per-pixel maps the metrics read, each made when first
+    read; ``metric`` and ``metrics`` read any region's values from them by its mask. The functions above
+    are this for one metric; a verdict reads every metric of every region from one Comparison, instead of
+    checking, converting and differencing the whole images again each time (most of a gate's own time)."""
 
     def __init__(self, reference, test, *, names=("reference", "test")):
-        r, t, _ = check_inputs(reference, test, names=names)
-        d = t - r
-        self.shape = r.shape[:2]
-        self.abs = np.abs(d)
-        self.sq = d ** 2
-        self.rel = self.sq / (r * r + REL_EPS)
-        self.pixel_error = self.abs.max(axis=-1) if d.ndim == 3 else self.abs
-        self._r, self._t, self._encoded = r, t, None
+        self._r, self._t, _ = check_inputs(reference, test, names=names)
+        self.shape = self._r.shape[:2]
+        self._encoded = None
+
+    @cached_property
+    def _d(self) -> np.ndarray:
+        return self._t - self._r
+
+    @cached_property
+    def abs(self) -> np.ndarray:
+        return np.abs(self._d)
+
+    @cached_property
+    def sq(self) -> np.ndarray:
+        return self._d ** 2
+
+    @cached_property
+    def rel(self) -> np.ndarray:
+        return self.sq / (self._r * self._r + REL_EPS)
+
+    @cached_property
+    def pixel_error(self) -> np.ndarray:
+        """H x W: the largest absolute channel difference."""
+        return self.abs.max(axis=-1) if self.abs.ndim == 3 else self.abs
 
     @property
     def encoded(self) -> tuple[np.ndarray, np.ndarray]:
@@ -203,40 +204,48 @@ class Comparison:
         """flip_map(reference, test), likewise."""
         return _flip_map8(*self.encoded)
 
-    def metrics(self, names, mask, *, ssim_map: np.ndarray | None = None,
-                flip_map: np.ndarray | None = None) -> dict:
-        """``{name: value}`` over ``mask`` for each of ``names`` (keys of ALL at their default parameters;
-        "ssim" and "flip" read the maps given)."""
-        m = np.asarray(mask, dtype=bool)
+    def _mask(self, mask) -> np.ndarray:
+        if mask is None:
+            return np.ones(self.shape, dtype=bool)
+        m = np.asarray(mask)
         if m.shape != self.shape:
             raise MetricInputError(f"mask must be {self.shape[0]} x {self.shape[1]}, not {m.shape}")
+        return m.astype(bool)
+
+    def metric(self, name: str, mask=None, *, eps: float = REL_EPS, peak: float = 1.0, q: float = 99.0,
+               threshold: float = 0.016, ssim_map: np.ndarray | None = None,
+               flip_map: np.ndarray | None = None) -> float:
+        """One metric (a key of ALL) over ``mask`` (None: the whole image); NaN over an empty mask.
+        "ssim" and "flip" read the maps given."""
+        m = self._mask(mask)
         if _empty(m):
-            return {n: float("nan") for n in names}
-        out, pe = {}, None
-        for n in names:
-            if n in ("max_error", "p99_error", "fraction_over") and pe is None:
-                pe = self.pixel_error[m]
-            if n == "mae":
-                out[n] = float(self.abs[m].mean())
-            elif n in ("rmse", "psnr"):
-                e = float(np.sqrt(self.sq[m].mean()))
-                out[n] = e if n == "rmse" else (float("inf") if e == 0 else float(20 * np.log10(1.0 / e)))
-            elif n == "relative_mse":
-                out[n] = float(self.rel[m].mean())
-            elif n == "max_error":
-                out[n] = float(pe.max())
-            elif n == "p99_error":
-                out[n] = float(np.percentile(pe, 99.0))
-            elif n == "fraction_over":
-                out[n] = float((pe > 0.016).mean())
-            elif n in ("ssim", "flip"):
-                emap = ssim_map if n == "ssim" else flip_map
-                if emap is None:
-                    raise ValueError(f"metric {n!r} needs its map")
-                out[n] = float(emap[m].mean())
-            else:
-                raise ValueError(f"unknown metric {n!r} (metrics are {', '.join(ALL)})")
-        return out
+            return float("nan")
+        if name == "mae":
+            return float(self.abs[m].mean())
+        if name in ("rmse", "psnr"):
+            e = float(np.sqrt(self.sq[m].mean()))
+            return e if name == "rmse" else (float("inf") if e == 0 else float(20 * np.log10(peak / e)))
+        if name == "relative_mse":
+            rel = self.rel if eps == REL_EPS else self.sq / (self._r * self._r + eps)
+            return float(rel[m].mean())
+        if name == "max_error":
+            return float(self.pixel_error[m].max())
+        if name == "p99_error":
+            return float(np.percentile(self.pixel_error[m], q))
+        if name == "fraction_over":
+            return float((self.pixel_error[m] > threshold).mean())
+        if name in ("ssim", "flip"):
+            emap = ssim_map if name == "ssim" else flip_map
+            if emap is None:
+                raise ValueError(f"metric {name!r} needs its map")
+            return float(emap[m].mean())
+        raise ValueError(f"unknown metric {name!r} (metrics are {', '.join(ALL)})")
+
+    def metrics(self, names, mask, *, ssim_map: np.ndarray | None = None,
+                flip_map: np.ndarray | None = None) -> dict:
+        """``{name: metric(name, mask)}`` for each of ``names``, at the default parameters."""
+        m = self._mask(mask)
+        return {n: self.metric(n, m, ssim_map=ssim_map, flip_map=flip_map) for n in names}
 
 
 ALL = {"mae": mae, "rmse": rmse, "relative_mse": relative_mse, "psnr": psnr, "ssim": ssim, "flip": flip,

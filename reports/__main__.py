@@ -202,8 +202,7 @@ def summary_table(results: dict) -> str:
         ss = results["suite_seconds"]
         lines.append(f"time: {ss['total']:.1f} s, of which the tracer {ss['tracer']:.1f} s and the suite {ss['suite']:.1f} s")
     v = results["versions"]
-    mitsuba = (f"Mitsuba {v['variant']} ({v['variant_reason']})" if v["variant"] else
-               "Mitsuba not loaded (every reference stored)")
+    mitsuba = f"Mitsuba {v['variant']} ({v['variant_reason']})" if v["variant"] else f"Mitsuba {v['variant_reason']}"
     lines.append(f"\n{sm['passed']} of {sm['scenes']} scenes pass; {mitsuba}; {results['seconds']:.1f} s")
     return "\n".join(lines)
 
