@@ -1,4 +1,5 @@
-"""What a failed comparison looks like, measured once per verdict for the diagnosis (reference/diagnosis.py).
+"""What a failed comparison looks like, measured once per failing verdict for the diagnosis
+(reference/diagnosis.py).
 
 A check says *that* a region or a component is wrong; the diagnosis needs *how*: which share of each
 region's pixels fail, whether the tracer is too bright or too dark there, whether a component still has
@@ -6,7 +7,7 @@ the reference's structure (a wrong weight) or not (a wrong direction), whether f
 (a branch cut off) or lit up where the reference is black, which kind of surface the failing pixels see
 first, whether the whole image is the reference under one monotone curve (an encoding), and whether it is
 the reference moved by a fraction of a pixel (the camera or the sample points). All of it is plain data
-in ``Verdict.summary["evidence"]``.
+in ``Verdict.summary["evidence"]`` (None for a passing verdict: nothing reads it there).
 """
 from __future__ import annotations
 
@@ -20,30 +21,29 @@ def _luma(a: np.ndarray) -> np.ndarray:
     return np.asarray(a, np.float64) @ LUMA
 
 
-def _bias(test, ref, mask) -> float:
-    """Relative difference of the means over ``mask``: +0.1 is 10 % too bright."""
+def _bias(lt, lr, mask) -> float:
+    """Relative difference of the mean luminances over ``mask``: +0.1 is 10 % too bright."""
     if not mask.any():
         return 0.0
-    r, t = _luma(ref)[mask].mean(), _luma(test)[mask].mean()
+    r, t = lr[mask].mean(), lt[mask].mean()
     return float((t - r) / max(abs(r), 1e-4))
 
 
-def _corr(test, ref, mask) -> float:
+def _corr(lt, lr, mask) -> float:
     """Pearson correlation of the luminances over ``mask`` (1: the same picture, maybe scaled)."""
     if mask.sum() < 3:
         return 1.0
-    a, b = _luma(test)[mask], _luma(ref)[mask]
+    a, b = lt[mask], lr[mask]
     sa, sb = a.std(), b.std()
     if sa == 0 or sb == 0:
         return 1.0 if sa == sb else 0.0
     return float(np.clip(((a - a.mean()) * (b - b.mean())).mean() / (sa * sb), -1, 1))
 
 
-def _roughness(test, ref, fail) -> float | None:
+def _roughness(lt, lr, fail) -> float | None:
     """How much the ratio test / ref jumps between neighbouring failing pixels, against its own size: near 0
     when the tracer's light is the reference's times a smooth factor (a wrong weight), near 1 or more when
     it shows other things (a wrong direction)."""
-    lt, lr = _luma(test), _luma(ref)
     eps = 1e-3 * max(float(lr[fail].mean()) if fail.any() else 0.0, 1e-6)
     r = np.log((lt + eps) / (lr + eps))
     pairs = [(r[:, 1:], r[:, :-1], fail[:, 1:] & fail[:, :-1]), (r[1:], r[:-1], fail[1:] & fail[:-1])]
@@ -54,18 +54,19 @@ def _roughness(test, ref, fail) -> float | None:
     return float(np.median(jumps) / size) if size > 0 else None
 
 
-def plane(test, ref, fail, support) -> dict:
+def plane(test, ref, fail, support, lumas=None) -> dict:
     """The evidence of one region or component: where it has light (``support``), which share fails, the
-    sign of the error, the structure, and the pixels that went black or lit up."""
+    sign of the error, the structure, and the pixels that went black or lit up. ``lumas``: the two images'
+    luminances, when the caller has them already."""
     n = int(support.sum())
     f = fail & support
     nf = int(f.sum())
-    lt, lr = _luma(test), _luma(ref)
-    return {"pixels": n, "failing": nf / n if n else 0.0, "bias": _bias(test, ref, support),
-            "failing_bias": _bias(test, ref, f) if nf else 0.0, "corr": _corr(test, ref, support),
+    lt, lr = lumas if lumas is not None else (_luma(test), _luma(ref))
+    return {"pixels": n, "failing": nf / n if n else 0.0, "bias": _bias(lt, lr, support),
+            "failing_bias": _bias(lt, lr, f) if nf else 0.0, "corr": _corr(lt, lr, support),
             "to_black": float(((lt < DARK) & (lr >= DARK))[f].mean()) if nf else 0.0,
             "from_black": float(((lr < DARK) & (lt >= DARK))[f].mean()) if nf else 0.0,
-            "roughness": _roughness(test, ref, f)}
+            "roughness": _roughness(lt, lr, f)}
 
 
 def _first_shape(aovs: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -149,15 +150,18 @@ def encoding(img: np.ndarray, ref: np.ndarray) -> dict:
     """Is the image the reference under one curve applied to every pixel, or with its channels swapped?"""
     from scenes.images import srgb_decode
     a, b = img.astype(np.float64), ref.astype(np.float64)
-    raw = float(np.abs(a - b).mean())
+    diff = np.abs(a - b)
+    raw = float(diff.mean())
     # sRGB decodes back to the reference itself (8-bit rounding aside) wherever neither side is clipped;
     # brighter light of any other cause only comes closer (measured: light without 1/r^2 decodes to 17 % of
     # its raw error, yet 2.7 times the reference's mean away; sRGB to 1e-5 of it).
     unclipped = (b <= 1).all(-1) & (a < 1).all(-1)
-    decoded = float(np.abs(srgb_decode(np.clip(a, 0, 1)) - b)[unclipped].mean()) if unclipped.any() else raw
+    decoded = raw
     if unclipped.any():
-        raw_u = float(np.abs(a - b)[unclipped].mean())
-        mean_u = float(b[unclipped].mean())
+        au, bu = a[unclipped], b[unclipped]
+        decoded = float(np.abs(srgb_decode(np.clip(au, 0, 1)) - bu).mean())
+        raw_u = float(diff[unclipped].mean())
+        mean_u = float(bu.mean())
         if decoded > 0.01 * max(mean_u, 1e-6) or decoded > 0.2 * raw_u:
             decoded = raw  # not sRGB
     perms = [(2, 1, 0), (1, 0, 2), (0, 2, 1), (1, 2, 0), (2, 0, 1)]
@@ -177,9 +181,9 @@ def encoding(img: np.ndarray, ref: np.ndarray) -> dict:
     clipped = None
     if over.sum() >= 20 and raw > 0:
         at_one = (np.abs(a - np.minimum(b, 1.0)) <= 1e-4 + 1e-3 * np.minimum(b, 1.0)).all(-1)
-        rest = float(np.abs(a - b)[~over].mean()) if (~over).any() else 0.0
+        rest = float(diff[~over].mean()) if (~over).any() else 0.0
         clipped = {"over": int(over.sum()), "at_one": float(at_one[over].mean()),
-                   "rest": rest / max(float(np.abs(a - b)[over].mean()), 1e-12)}
+                   "rest": rest / max(float(diff[over].mean()), 1e-12)}
     # Grey: the three channels equal everywhere, where the reference has colour.
     grey = bool(raw > 0 and np.abs(a[..., 0] - a[..., 1]).max() == 0 and np.abs(a[..., 1] - a[..., 2]).max() == 0
                 and np.abs(b[..., 0] - b[..., 2]).mean() > 1e-3)
@@ -187,11 +191,11 @@ def encoding(img: np.ndarray, ref: np.ndarray) -> dict:
             else None, "curve": curve}
 
 
-def shift(img: np.ndarray, ref: np.ndarray, fail: np.ndarray) -> dict | None:
+def shift(img: np.ndarray, ref: np.ndarray, fail: np.ndarray, lumas=None) -> dict | None:
     """The sub-pixel displacement that best explains the differences at failing pixels (first order: test -
     ref ~ -grad(ref) . delta), as a translation and a scale about the image centre; None when the failing
-    pixels are not where the reference has gradients."""
-    L, T = _luma(ref), _luma(img)
+    pixels are not where the reference has gradients. ``lumas``: (image, reference) luminances, if made."""
+    T, L = lumas if lumas is not None else (_luma(img), _luma(ref))
     gy, gx = np.gradient(L)
     h, w = L.shape
     m = fail & ((np.abs(gx) + np.abs(gy)) > 1e-3)
@@ -206,12 +210,12 @@ def shift(img: np.ndarray, ref: np.ndarray, fail: np.ndarray) -> dict | None:
     return {"dx": float(coef[0]), "dy": float(coef[1]), "scale": float(coef[2]), "explained": explained}
 
 
-def registration(img: np.ndarray, ref: np.ndarray) -> dict:
+def registration(img: np.ndarray, ref: np.ndarray, lumas=None) -> dict:
     """Does the image match the reference moved as a whole (flipped, shifted by a fraction of a pixel, zoomed
     about its centre) far better than as it is? The camera's signature. ``ratio``: the best move's error over
     the error as it is (small: that move explains it)."""
     from scipy import ndimage
-    L, T = _luma(ref), _luma(img)
+    T, L = lumas if lumas is not None else (_luma(img), _luma(ref))
     h, w = L.shape
     inner = (slice(8, h - 8), slice(8, w - 8))
     raw = float(np.abs(T - L)[inner].mean())
@@ -241,12 +245,13 @@ def gather(scene, img, ref_img, masks, fail, aovs, comps=None, ref_comps=None, c
     """Everything above for one verdict: ``fail`` is the image's failing-pixel map (exact mode: outside the
     range a correct tracer may give, ill-conditioned pixels included), ``comp_fail`` each component's."""
     direct_fail = (comp_fail or {}).get("direct", (None,))[0]
-    out = {"regions": {n: plane(img, ref_img, fail, m) for n, m in masks.items() if m.any()},
+    lumas = (_luma(img), _luma(ref_img))
+    out = {"regions": {n: plane(img, ref_img, fail, m, lumas) for n, m in masks.items() if m.any()},
            "first_hit": first_hits(scene, aovs, fail), "encoding": encoding(img, ref_img),
            "outlines": outlines(scene, aovs, direct_fail if direct_fail is not None else fail),
            "background_through": background_through(scene, aovs, img, fail),
-           "shift": shift(img, ref_img, fail), "components": {},
-           "registration": registration(img, ref_img) if fail.mean() > 0.01 else None}
+           "shift": shift(img, ref_img, fail, lumas), "components": {},
+           "registration": registration(img, ref_img, lumas) if fail.mean() > 0.01 else None}
     for c, (cf, _) in (comp_fail or {}).items():
         cand, ref = np.asarray(comps[c]), ref_comps[c]
         support = (ref > 0).any(-1) | (cand > 0).any(-1)

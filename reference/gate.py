@@ -266,6 +266,7 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         fail_map = ~pt.passed & gated_px
         gated = [n for n in masks if n not in ("image", "edges") and masks[n].any()]
         bias_alpha = S.sidak(t["bias_alpha"], len(gated) + 1)
+        biases = S.BiasMaps(img, cand_var, ref_img, ref_var)
 
     beyond = None
     for name in R.ORDER + tuple(k for k in masks if k not in R.ORDER):
@@ -302,8 +303,7 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         else:
             pf = pt.pass_fraction(m & gated_px) if (m & gated_px).any() else 1.0
             entry["metrics"]["pass_fraction"] = pf
-            b = S.region_bias(img, cand_var, ref_img, ref_var, m,
-                              float(reach["image"][m].mean()) if "image" in reach else 0.0)
+            b = biases.test(m, float(reach["image"][m].mean()) if "image" in reach else 0.0)
             entry["metrics"].update(bias=b.mean_difference, bias_z=b.z, bias_p=b.p)
             if name != "image" and int((m & gated_px).sum()) >= t["min_region_pixels"]:
                 checks.append(Check(name, "pass_fraction", pf, lim("min_pass_fraction"), ">=",
@@ -313,9 +313,11 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
     comp_fail: dict = {}
     components = _component_checks(scene, candidate, reference, mode, t, checks, summary, ill,
                                    n_gated=None if mode == "exact" else len(gated) + 1, fail_maps=comp_fail)
-    # How it fails (reference/evidence.py): what the diagnosis reasons over.
-    summary["evidence"] = E.gather(scene, img, ref_img, masks, bad if mode == "exact" else fail_map, reference.aovs,
-                                   candidate.components, _reference_components(reference, mode), comp_fail)
+    passed = all(c.passed for c in checks)
+    # How it fails (reference/evidence.py): what the diagnosis reasons over, which a passing verdict has no use for.
+    summary["evidence"] = None if passed else E.gather(
+        scene, img, ref_img, masks, bad if mode == "exact" else fail_map, reference.aovs, candidate.components,
+        _reference_components(reference, mode), comp_fail)
     summary["scene"] = scene_features(scene)
     # For each failing check, the pixels that fail it worst (largest error first): what explain is run on.
     err = compared.pixel_error
@@ -339,7 +341,6 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
             if name in masks and key in candidate.aovs:
                 region_data[name]["metrics"]["iou"] = R.iou(masks[name], np.asarray(candidate.aovs[key]) > 0)
 
-    passed = all(c.passed for c in checks)
     verdict = Verdict(scene=scene.name, mode=mode, passed=passed, checks=checks, regions=region_data,
                       summary=summary, components=components, worst_pixels=worst_pixels,
                       candidate={"label": candidate.label, "spp": candidate.spp, "pattern": candidate.pattern,

@@ -220,32 +220,65 @@ class Comparison:
         m = self._mask(mask)
         if _empty(m):
             return float("nan")
+        return self._metric(name, _Picked(self, m), eps=eps, peak=peak, q=q, threshold=threshold,
+                            ssim_map=ssim_map, flip_map=flip_map)
+
+    def _metric(self, name: str, px: "_Picked", *, eps: float = REL_EPS, peak: float = 1.0, q: float = 99.0,
+                threshold: float = 0.016, ssim_map=None, flip_map=None) -> float:
         if name == "mae":
-            return float(self.abs[m].mean())
+            return float(px("abs").mean())
         if name in ("rmse", "psnr"):
-            e = float(np.sqrt(self.sq[m].mean()))
+            e = px.rmse()
             return e if name == "rmse" else (float("inf") if e == 0 else float(20 * np.log10(peak / e)))
         if name == "relative_mse":
-            rel = self.rel if eps == REL_EPS else self.sq / (self._r * self._r + eps)
-            return float(rel[m].mean())
+            rel = px("rel") if eps == REL_EPS else px.pick(self.sq / (self._r * self._r + eps))
+            return float(rel.mean())
         if name == "max_error":
-            return float(self.pixel_error[m].max())
+            return float(px("pixel_error").max())
         if name == "p99_error":
-            return float(np.percentile(self.pixel_error[m], q))
+            return float(np.percentile(px("pixel_error"), q))
         if name == "fraction_over":
-            return float((self.pixel_error[m] > threshold).mean())
+            return float((px("pixel_error") > threshold).mean())
         if name in ("ssim", "flip"):
             emap = ssim_map if name == "ssim" else flip_map
             if emap is None:
                 raise ValueError(f"metric {name!r} needs its map")
-            return float(emap[m].mean())
+            return float(px.pick(emap).mean())
         raise ValueError(f"unknown metric {name!r} (metrics are {', '.join(ALL)})")
 
     def metrics(self, names, mask, *, ssim_map: np.ndarray | None = None,
                 flip_map: np.ndarray | None = None) -> dict:
-        """``{name: metric(name, mask)}`` for each of ``names``, at the default parameters."""
+        """``{name: metric(name, mask)}`` for each of ``names``, at the default parameters; each map's pixels
+        under the mask picked once for all of them."""
         m = self._mask(mask)
-        return {n: self.metric(n, m, ssim_map=ssim_map, flip_map=flip_map) for n in names}
+        if _empty(m):
+            return {n: float("nan") for n in names}
+        px = _Picked(self, m)
+        return {n: self._metric(n, px, ssim_map=ssim_map, flip_map=flip_map) for n in names}
+
+
+class _Picked:
+    """A Comparison's maps under one mask, each picked when first read (the same elements, in the same
+    order, as indexing the map each time)."""
+
+    def __init__(self, comparison: Comparison, mask: np.ndarray):
+        self._c, self._got = comparison, {}
+        self._at = np.flatnonzero(mask)  # taking by index is several times faster than a boolean mask
+
+    def __call__(self, name: str) -> np.ndarray:
+        """The comparison's map ``name`` under the mask."""
+        if name not in self._got:
+            self._got[name] = self.pick(getattr(self._c, name))
+        return self._got[name]
+
+    def pick(self, a: np.ndarray) -> np.ndarray:
+        """``a[mask]`` of an H x W (x C) array."""
+        return a.reshape((-1,) + a.shape[2:]).take(self._at, 0)
+
+    def rmse(self) -> float:
+        if "rmse" not in self._got:
+            self._got["rmse"] = float(np.sqrt(self("sq").mean()))
+        return self._got["rmse"]
 
 
 ALL = {"mae": mae, "rmse": rmse, "relative_mse": relative_mse, "psnr": psnr, "ssim": ssim, "flip": flip,

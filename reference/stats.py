@@ -89,16 +89,28 @@ def region_bias(test, test_var, ref, ref_var, mask, allowance: float = 0.0) -> B
     pixel's channel-mean variance is bounded by the square of its mean channel standard deviation.
     ``allowance``: a mean difference that needs no explaining (what a legitimate choice moves it by); only
     the excess over it is tested."""
-    d = (np.asarray(test, np.float64) - ref)[mask].mean(axis=-1)
-    sd = np.sqrt(np.asarray(test_var, np.float64) + ref_var + variance_floor(test, ref))[mask].mean(axis=-1)
-    n = d.size
-    if n == 0:
-        return BiasTest(float("nan"), float("nan"), float("nan"), 1.0)
-    mean = float(d.mean())
-    se = float(np.sqrt((sd ** 2).sum()) / n)
-    excess = np.sign(mean) * max(0.0, abs(mean) - allowance)
-    z = excess / se if se > 0 else (0.0 if excess == 0 else float("inf"))
-    return BiasTest(mean, se, float(z), float(2 * _special().ndtr(-abs(z))))
+    return BiasMaps(test, test_var, ref, ref_var).test(mask, allowance)
+
+
+class BiasMaps:
+    """Each pixel's mean channel difference and mean channel standard deviation, made once for the bias
+    tests of every region of one image."""
+
+    def __init__(self, test, test_var, ref, ref_var):
+        self.d = (np.asarray(test, np.float64) - ref).mean(axis=-1)
+        self.sd = np.sqrt(np.asarray(test_var, np.float64) + ref_var + variance_floor(test, ref)).mean(axis=-1)
+
+    def test(self, mask, allowance: float = 0.0) -> BiasTest:
+        """region_bias over ``mask``."""
+        d, sd = self.d[mask], self.sd[mask]
+        n = d.size
+        if n == 0:
+            return BiasTest(float("nan"), float("nan"), float("nan"), 1.0)
+        mean = float(d.mean())
+        se = float(np.sqrt((sd ** 2).sum()) / n)
+        excess = np.sign(mean) * max(0.0, abs(mean) - allowance)
+        z = excess / se if se > 0 else (0.0 if excess == 0 else float("inf"))
+        return BiasTest(mean, se, float(z), float(2 * _special().ndtr(-abs(z))))
 
 
 def _special():

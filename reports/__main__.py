@@ -84,9 +84,7 @@ def main(argv=None, prog: str = "python -m reports") -> int:
     except SystemExit as exc:  # argparse's own usage errors already exit 2
         return int(exc.code or 0)
 
-    import scenes
     from reference import external
-    from . import build, html, junit
 
     tracer = None
     if args.tracer_cmd is not None:
@@ -113,6 +111,9 @@ def main(argv=None, prog: str = "python -m reports") -> int:
         print(f"--sweep-spps {args.sweep_spps}: whole numbers from 1 to 4096, comma-separated, e.g. 1,4,16",
               file=sys.stderr)
         return 2
+
+    import scenes  # here: a usage error is refused before the scene format, the gate and the report load
+    from . import build, html, junit
 
     paths = [Path(p) for p in args.scenes] or scenes.canonical()
     missing = [p for p in paths if not p.is_file()]

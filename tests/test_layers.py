@@ -3,6 +3,7 @@ import each other without a circle. Every import counts, those inside functions 
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -18,29 +19,43 @@ def module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def imports(path: Path) -> set[str]:
-    """The modules of the four rooms that one file imports."""
+def imports(path: Path, known: set[str]) -> set[str]:
+    """The modules of the four rooms (``known``) that one file imports."""
     me = module_name(path)
     package = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
     out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            out |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")
-                base = base[:len(base) - (node.level - 1)]
-                mod = ".".join(base + ([node.module] if node.module else []))
-            else:
-                mod = node.module
-            out.add(mod)
-            out |= {f"{mod}.{a.name}" for a in node.names}  # `from . import quick` names a module
-    known = {module_name(p) for room in ROOMS for p in (ROOT / room).rglob("*.py")}
+    for level, module, names in import_statements(path.read_text()):
+        if level:
+            base = package.split(".")
+            base = base[:len(base) - (level - 1)]
+            mod = ".".join(base + ([module] if module else []))
+        elif names is None:  # import a, b
+            out.add(module)
+            continue
+        else:
+            mod = module
+        out.add(mod)
+        out |= {f"{mod}.{a}" for a in names}  # `from . import quick` names a module
     return {m for m in out if m in known and m != me}
 
 
+@functools.lru_cache(maxsize=None)
+def import_statements(text: str) -> tuple:
+    """(level, module, names or None for a plain import) of every import in a file's text, parsed once per
+    text (parsing is most of the check's time, and the copies in the last test are the same texts)."""
+    out = []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            out += [(0, a.name, None) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            out.append((node.level, node.module, tuple(a.name for a in node.names)))
+    return tuple(out)
+
+
 def graph() -> dict[str, set[str]]:
-    return {module_name(p): imports(p) for room in ROOMS for p in (ROOT / room).rglob("*.py")}
+    files = [p for room in ROOMS for p in (ROOT / room).rglob("*.py")]
+    known = {module_name(p) for p in files}
+    return {module_name(p): imports(p, known) for p in files}
 
 
 def test_each_room_imports_only_the_rooms_below_it():

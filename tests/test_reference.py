@@ -100,8 +100,7 @@ def test_untranslatable_constructs_are_errors(mi_variant):
         translate.sampler_dict("centers", 8)
 
 
-
-
+@pytest.mark.slow  # two Mitsuba programs
 def test_scalar_and_vectorised_integrators_agree(mi_variant, tmp_path):
     # The image, the region AOVs and the components: the two implementations of the integrator.
     if not mi_variant.variant.startswith(("llvm", "cuda")):
