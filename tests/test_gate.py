@@ -62,6 +62,7 @@ def test_gate(path, mode):
     scene = scenes.load(path)
     v = check(scene, builtin_candidate(scene, mode), mode)
     assert v.passed, v.message()
+    assert v.summary["evidence"] is None  # gathered for the diagnosis of a failing verdict only
 
 
 def _with_glass_ior(scene, ior):
@@ -125,6 +126,8 @@ def test_gate_fails_on_a_planted_fault_and_names_the_region(name, scene_name, ma
     assert region in failed, f"{name}: expected the {region} region to fail, got {sorted(failed)}\n{v.message()}"
     msg = v.message()
     assert scene_name in msg and region in msg and "FAIL" in msg
+    ev = v.summary["evidence"]  # the diagnosis' facts, gathered because it fails
+    assert region in ev["regions"] or region.split()[0] in ev["components"], sorted(ev["regions"])
 
 
 @pytest.mark.slow
