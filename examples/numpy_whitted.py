@@ -182,23 +182,25 @@ class MeshBVH:
         """Nearest hits closer than t_best (updated in place); returns (hit mask, triangle index)."""
         tri = np.full(len(o), -1)
         inv = 1.0 / np.where(d == 0, 1e-300, d)
-        self._visit(self.root, np.arange(len(o)), o, d, inv, t_best, tri)
+        self._visit(self.root, np.arange(len(o)), o, inv, o, d, t_best, tri)
         return tri >= 0, tri
 
-    def _visit(self, node, rays, o, d, inv, t_best, tri):
+    def _visit(self, node, rays, ro, ri, o, d, t_best, tri):
+        """``ro`` and ``ri``: the origins and inverse directions of ``rays`` (handed down, not gathered again)."""
         lo, hi, left, right, idx = self.nodes[node]
-        ro, ri = o[rays], inv[rays]
         t0 = (lo - ro) * ri
         t1 = (hi - ro) * ri
         a, b = np.minimum(t0, t1), np.maximum(t0, t1)
         near = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
         far = np.minimum(np.minimum(b[:, 0], b[:, 1]), b[:, 2])
-        rays = rays[(near <= far) & (far > 0) & (near < t_best[rays])]
+        keep = (near <= far) & (far > 0) & (near < t_best[rays])
+        rays = rays[keep]
         if len(rays) == 0:
             return
         if idx is None:
-            self._visit(left, rays, o, d, inv, t_best, tri)
-            self._visit(right, rays, o, d, inv, t_best, tri)
+            ro, ri = ro[keep], ri[keep]
+            self._visit(left, rays, ro, ri, o, d, t_best, tri)
+            self._visit(right, rays, ro, ri, o, d, t_best, tri)
             return
         # Moller-Trumbore, rays x triangles of the leaf
         ro, rd = o[rays][:, None, :], d[rays][:, None, :]
