@@ -69,9 +69,15 @@ VARIANTS = {
     "ties-last": "--ties last",
     "tir-strict": "--tir strict",
 }
-# Open false alarms, kept visible (strict: a fix is noticed). None today: the t_min along the ray, which
-# failed glass_prism's statistical check, is accepted since the converged reference's near map (SPEC.md).
-VARIANT_OPEN: set[tuple[str, str]] = set()
+# Open false alarms, kept visible (strict: a fix is noticed). The t_min along the ray, which failed
+# glass_prism's statistical check, is accepted since the converged reference's near map (SPEC.md).
+# Open: a ray-start offset of 1e-3 along the normal, jittered, fails cornell_box's refraction component
+# (pass fraction 0.9963, 0.9975 asked). Its worst pixels, (162, 123), (159, 124), (160, 124) and (137, 155),
+# are the conditioning's "smooth" pixels, which the statistical mode keeps in its per-pixel test. With the
+# same samples (seed 0), the example's refraction at the first three is 0.5-0.7 % below its own at 1e-4,
+# which passes and matches the reference there to 0.05 %; at (137, 155) it moves by -3.7 % to +0.9 % per
+# channel. Exact mode judges such pixels in their range; the per-pixel test does not yet allow for it.
+VARIANT_OPEN: set[tuple[str, str]] = {("offset-1e-3", "jittered"), ("offset-1e-3-relative", "jittered")}
 
 
 @pytest.mark.exhaustive
