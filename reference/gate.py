@@ -229,26 +229,33 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
         # do: 16 samples can all miss a small bright sliver and report ~0 variance. Its i.i.d. variance at
         # the candidate's spp is a floor for the candidate's own estimate (more conservative, never less).
         floor_var = reference.sample_variance / max(1, candidate.spp)
+        cond = reference.conditioning
+        # Each pixel is tested on what lies beyond the range that the choices move it through, as exact mode
+        # judges it. A pixel that moves smoothly with the offset (cond.smooth) may move by far more than its
+        # noise: cornell_box (159, 124), seen through the glass sphere, where a fixed 1e-3 offset along the
+        # normal moves the refraction by -2.0e-3 (-0.53 %) inside a range of -2.6e-3 to +3.3e-4, and 16
+        # jittered samples at the default 1e-4 agree with the reference to 2e-6. The range is measured at
+        # the exact centres; a smooth pixel's move is a gradient's, about the same anywhere in the pixel (16
+        # jittered samples there move by -2.0e-3; the probes at its 4 centres reach -2.6e-3).
+        tested = cond.beyond("image", img, ref_img) if cond is not None else img
         if candidate.variance is not None:
             cand_var = np.maximum(candidate.variance, floor_var)
-            pt = S.pixel_test(img, cand_var, candidate.spp, ref_img, ref_var, reference.meta["images"]
+            pt = S.pixel_test(tested, cand_var, candidate.spp, ref_img, ref_var, reference.meta["images"]
                               ["converged"]["passes"], alpha=t["alpha"])
         else:  # z-test: assume the candidate's noise is the reference's per-sample noise at its spp
             cand_var = floor_var
-            pt = S.pixel_test(img, None, candidate.spp, ref_img, floor_var + ref_var, n_ref, alpha=t["alpha"])
+            pt = S.pixel_test(tested, None, candidate.spp, ref_img, floor_var + ref_var, n_ref, alpha=t["alpha"])
         # The pixels the exact reference marks ill-conditioned depend on a choice a correct tracer may make
         # (reference/conditioning.py): their expected value does too (glass_prism with a t_min of 1e-4 along
         # the ray: the refracted light's mean moves by more than 1024 samples' noise). They are left out of
-        # the pass fractions and bias tests, as exact mode leaves them out of its agreement. The pixels that
-        # move smoothly with the offset (cond.smooth) stay in: their move (a few x 1e-4) is far below one
-        # pixel's noise at any spp the statistical mode runs at, and the bias tests allow for it (reach).
+        # the pass fractions and bias tests, as exact mode leaves them out of its agreement. The smooth
+        # pixels stay in, judged beyond their range (above).
         # Only the choices count here (the ray-start rule, the cutoff): where on an edge a sample falls is
         # no choice for jittered samples, which land on an edge with probability 0.
         # So are the pixels where some of the converged reference's own samples have a ray that a t_min along
         # the ray skips (integrator.NEAR_T): at the edges of glass, a strip a t_min wide that the exact
         # centres mostly miss (glass_prism, a t_min of 1e-3: the centres' probe covers 26 of the 217 pixels
         # where 4 jittered samples fail).
-        cond = reference.conditioning
         ill = (cond.offset | cond.cutoff) if cond is not None else np.zeros(img.shape[:2], bool)
         if reference.converged_near is not None:
             ill = ill | (reference.converged_near > 0)
@@ -453,16 +460,17 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
             floor_var = reference.component_sample_variance[c] / max(1, candidate.spp)
             ref_var = reference.converged_component_variance[c]
             cv = (candidate.component_variance or {}).get(c) if candidate.variance is not None else None
+            cond = reference.conditioning
+            tested = cond.beyond(c, cand, ref) if cond is not None else cand  # beyond its range, as the image
             if cv is not None:
                 cand_var = np.maximum(cv, floor_var)
-                pt = S.pixel_test(cand, cand_var, candidate.spp, ref, ref_var,
+                pt = S.pixel_test(tested, cand_var, candidate.spp, ref, ref_var,
                                   reference.meta["images"]["converged"]["passes"], alpha=t["alpha"])
             else:
                 cand_var = floor_var
-                pt = S.pixel_test(cand, None, candidate.spp, ref, floor_var + ref_var, reference.converged_spp,
+                pt = S.pixel_test(tested, None, candidate.spp, ref, floor_var + ref_var, reference.converged_spp,
                                   alpha=t["alpha"])
             fail_maps[c] = (~pt.passed & gated_support, err)
-            cond = reference.conditioning
             allow = float(np.where(ill | cond.smooth, np.maximum(-cond.below[c], cond.above[c]).mean(-1),
                                    0.0)[support].mean()) if cond is not None and c in cond.below else 0.0
             b = S.region_bias(cand, cand_var, ref, ref_var, support, allow)

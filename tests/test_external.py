@@ -69,15 +69,12 @@ VARIANTS = {
     "ties-last": "--ties last",
     "tir-strict": "--tir strict",
 }
-# Open false alarms, kept visible (strict: a fix is noticed). The t_min along the ray, which failed
-# glass_prism's statistical check, is accepted since the converged reference's near map (SPEC.md).
-# Open: a ray-start offset of 1e-3 along the normal, jittered, fails cornell_box's refraction component
-# (pass fraction 0.9963, 0.9975 asked). Its worst pixels, (162, 123), (159, 124), (160, 124) and (137, 155),
-# are the conditioning's "smooth" pixels, which the statistical mode keeps in its per-pixel test. With the
-# same samples (seed 0), the example's refraction at the first three is 0.5-0.7 % below its own at 1e-4,
-# which passes and matches the reference there to 0.05 %; at (137, 155) it moves by -3.7 % to +0.9 % per
-# channel. Exact mode judges such pixels in their range; the per-pixel test does not yet allow for it.
-VARIANT_OPEN: set[tuple[str, str]] = {("offset-1e-3", "jittered"), ("offset-1e-3-relative", "jittered")}
+# Open false alarms, kept visible (strict: a fix is noticed). None is open. The t_min along the ray, which failed
+# glass_prism's statistical check, is accepted since the converged reference's near map (SPEC.md); a 1e-3
+# offset along the normal, which failed cornell_box's refraction component where glass shows a pixel moved
+# smoothly by far more than its noise, since the per-pixel test judges what lies beyond each pixel's range
+# (test_a_smooth_move_passes_in_its_range_and_fails_beyond_it).
+VARIANT_OPEN: set[tuple[str, str]] = set()
 
 
 @pytest.mark.exhaustive
@@ -87,6 +84,24 @@ def test_every_legitimate_choice_passes_every_canonical_scene(variant, pattern, 
     if (variant, pattern) in VARIANT_OPEN:
         request.applymarker(pytest.mark.xfail(strict=True, reason="an open false alarm (VARIANT_OPEN)"))
     _passes_every_scene(tmp_path, VARIANTS[variant], pattern, variant)
+
+
+
+@pytest.mark.slow
+def test_a_smooth_move_passes_in_its_range_and_fails_beyond_it(tmp_path):
+    """cornell_box through the glass sphere, jittered: a fixed 1e-3 ray-start offset (the widest the spec accepts)
+    moves a few nearly noiseless pixels' refraction by 0.5 % (159, 124), inside the range the conditioning
+    probes give them, and passes; 1e-2, ten times outside the accepted range, fails the refraction component."""
+    cb = [ROOT / "scenes/canonical/cornell_box.toml"]
+    for offset, passes in (("1e-3", True), ("1e-2", False)):
+        r, results = main_job(tmp_path / offset, f"{NUMPY} --offset {offset} --offset-rule fixed", "--pattern", "jittered",
+                              "--no-sweeps", scenes_=cb)
+        v = results["scenes"][0]["verdicts"]["statistical"]
+        failed = {c["region"] for c in v["checks"] if not c["passed"]}
+        assert (r.returncode == 0) == passes and v["passed"] == passes, (offset, sorted(failed))
+        if not passes:
+            assert "refraction component" in failed, sorted(failed)
+        assert "Traceback" not in r.stderr
 
 
 # `make test`'s sample of the table: a tracer may make several of the choices at once. Together the two
