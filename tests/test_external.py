@@ -69,11 +69,11 @@ VARIANTS = {
     "ties-last": "--ties last",
     "tir-strict": "--tir strict",
 }
-# Open false alarms, kept visible (strict: a fix is noticed). None is open. The t_min along the ray, which failed
-# glass_prism's statistical check, is accepted since the converged reference's near map (SPEC.md); a 1e-3
-# offset along the normal, which failed cornell_box's refraction component where glass shows a pixel moved
-# smoothly by far more than its noise, since the per-pixel test judges what lies beyond each pixel's range
-# (test_a_smooth_move_passes_in_its_range_and_fails_beyond_it).
+# Open false alarms, kept visible (strict: a fix is noticed). None is open. The t_min along the ray, which
+# failed glass_prism's statistical check, is accepted since the converged reference's near map (SPEC.md); a
+# 1e-3 offset along the normal, which failed cornell_box's refraction component where glass shows a pixel
+# moved smoothly by far more than its noise, since the per-pixel test judges what lies beyond each pixel's
+# range (test_a_smooth_move_passes_in_its_range_and_fails_beyond_it).
 VARIANT_OPEN: set[tuple[str, str]] = set()
 
 
@@ -86,12 +86,11 @@ def test_every_legitimate_choice_passes_every_canonical_scene(variant, pattern, 
     _passes_every_scene(tmp_path, VARIANTS[variant], pattern, variant)
 
 
-
 @pytest.mark.slow
 def test_a_smooth_move_passes_in_its_range_and_fails_beyond_it(tmp_path):
     """cornell_box through the glass sphere, jittered: a fixed 1e-3 ray-start offset (the widest the spec accepts)
     moves a few nearly noiseless pixels' refraction by 0.5 % (159, 124), inside the range the conditioning
-    probes give them, and passes; 1e-2, ten times outside the accepted range, fails the refraction component."""
+    probes give them, and passes; 1e-2, ten times the widest accepted, fails the refraction component."""
     cb = [ROOT / "scenes/canonical/cornell_box.toml"]
     for offset, passes in (("1e-3", True), ("1e-2", False)):
         r, results = main_job(tmp_path / offset, f"{NUMPY} --offset {offset} --offset-rule fixed", "--pattern", "jittered",
