@@ -223,33 +223,19 @@ def evaluate(scene, candidate: Candidate, reference: Reference, *, mode: str = "
                             ill_share <= t["max_ill_conditioned_mismatch_share"]))
         fail_map = well_bad
     else:
-        n_ref = reference.converged_spp
         ref_var = reference.converged_variance
         # The reference knows each pixel's per-sample variance far better than a few candidate samples
         # do: 16 samples can all miss a small bright sliver and report ~0 variance. Its i.i.d. variance at
         # the candidate's spp is a floor for the candidate's own estimate (more conservative, never less).
         floor_var = reference.sample_variance / max(1, candidate.spp)
+        pt, cand_var = _pixel_test("image", img, candidate.variance, floor_var, ref_img, ref_var, candidate,
+                                   reference, t["alpha"])
         cond = reference.conditioning
-        # Each pixel is tested on what lies beyond the range that the choices move it through, as exact mode
-        # judges it. A pixel that moves smoothly with the offset (cond.smooth) may move by far more than its
-        # noise: cornell_box (159, 124), seen through the glass sphere, where a fixed 1e-3 offset along the
-        # normal moves the refraction by -2.0e-3 (-0.53 %) inside a range of -2.6e-3 to +3.3e-4, and 16
-        # jittered samples at the default 1e-4 agree with the reference to 2e-6. The range is measured at
-        # the exact centres; a smooth pixel's move is a gradient's, about the same anywhere in the pixel (16
-        # jittered samples there move by -2.0e-3; the probes at its 4 centres reach -2.6e-3).
-        tested = cond.beyond("image", img, ref_img) if cond is not None else img
-        if candidate.variance is not None:
-            cand_var = np.maximum(candidate.variance, floor_var)
-            pt = S.pixel_test(tested, cand_var, candidate.spp, ref_img, ref_var, reference.meta["images"]
-                              ["converged"]["passes"], alpha=t["alpha"])
-        else:  # z-test: assume the candidate's noise is the reference's per-sample noise at its spp
-            cand_var = floor_var
-            pt = S.pixel_test(tested, None, candidate.spp, ref_img, floor_var + ref_var, n_ref, alpha=t["alpha"])
         # The pixels the exact reference marks ill-conditioned depend on a choice a correct tracer may make
         # (reference/conditioning.py): their expected value does too (glass_prism with a t_min of 1e-4 along
         # the ray: the refracted light's mean moves by more than 1024 samples' noise). They are left out of
         # the pass fractions and bias tests, as exact mode leaves them out of its agreement. The smooth
-        # pixels stay in, judged beyond their range (above).
+        # pixels stay in, judged beyond their range (_pixel_test).
         # Only the choices count here (the ray-start rule, the cutoff): where on an edge a sample falls is
         # no choice for jittered samples, which land on an edge with probability 0.
         # So are the pixels where some of the converged reference's own samples have a ray that a t_min along
@@ -408,6 +394,29 @@ def check_components(candidate: Candidate, scene_name: str) -> None:
                                      f"{int((~np.isfinite(a)).any(-1).sum())} non-finite pixels")
 
 
+def _pixel_test(plane, value, own_var, floor_var, ref, ref_var, candidate: Candidate, reference: Reference,
+                alpha: float):
+    """Statistical mode's per-pixel test of the image or a component (``plane``), and the candidate variance it
+    used: Welch's with the candidate's own variance, floored at the reference's per-sample variance at the
+    candidate's spp; the z-test against that floor when the candidate gives none.
+
+    Each pixel is tested on what lies beyond the range that the choices move it through, as exact mode judges
+    it. A pixel that moves smoothly with the offset (cond.smooth) may move by far more than its noise:
+    cornell_box (159, 124), seen through the glass sphere, where a fixed 1e-3 offset along the normal moves
+    the refraction by -2.0e-3 (-0.53 %) inside a range of -2.6e-3 to +3.3e-4, and 16 jittered samples at the
+    default 1e-4 agree with the reference to 2e-6. The range is measured at the exact centres; a smooth
+    pixel's move is a gradient's, about the same anywhere in the pixel (16 jittered samples there move by
+    -2.0e-3; the probes at its 4 centres reach -2.6e-3)."""
+    cond = reference.conditioning
+    tested = cond.beyond(plane, value, ref) if cond is not None else value
+    if own_var is not None:
+        var = np.maximum(own_var, floor_var)
+        return S.pixel_test(tested, var, candidate.spp, ref, ref_var, reference.meta["images"]["converged"]["passes"],
+                            alpha=alpha), var
+    return S.pixel_test(tested, None, candidate.spp, ref, floor_var + ref_var, reference.converged_spp,
+                        alpha=alpha), floor_var
+
+
 def _component_checks(scene, candidate: Candidate, reference: Reference, mode: str, t: dict, checks: list,
                       summary: dict, ill, n_gated, fail_maps: dict) -> dict:
     """Each component the candidate gives against the reference's, with the image's rules: exact mode
@@ -460,17 +469,9 @@ def _component_checks(scene, candidate: Candidate, reference: Reference, mode: s
             floor_var = reference.component_sample_variance[c] / max(1, candidate.spp)
             ref_var = reference.converged_component_variance[c]
             cv = (candidate.component_variance or {}).get(c) if candidate.variance is not None else None
-            cond = reference.conditioning
-            tested = cond.beyond(c, cand, ref) if cond is not None else cand  # beyond its range, as the image
-            if cv is not None:
-                cand_var = np.maximum(cv, floor_var)
-                pt = S.pixel_test(tested, cand_var, candidate.spp, ref, ref_var,
-                                  reference.meta["images"]["converged"]["passes"], alpha=t["alpha"])
-            else:
-                cand_var = floor_var
-                pt = S.pixel_test(tested, None, candidate.spp, ref, floor_var + ref_var, reference.converged_spp,
-                                  alpha=t["alpha"])
+            pt, cand_var = _pixel_test(c, cand, cv, floor_var, ref, ref_var, candidate, reference, t["alpha"])
             fail_maps[c] = (~pt.passed & gated_support, err)
+            cond = reference.conditioning
             allow = float(np.where(ill | cond.smooth, np.maximum(-cond.below[c], cond.above[c]).mean(-1),
                                    0.0)[support].mean()) if cond is not None and c in cond.below else 0.0
             b = S.region_bias(cand, cand_var, ref, ref_var, support, allow)
