@@ -64,35 +64,47 @@ constexpr int kBins = 32;          // bins per axis of a large node (half as man
 constexpr uint32_t kFineMin = 128;
 constexpr uint32_t kSampleMin = 131072, kSampleStride = 16;  // binned from a sample (best_split)
 
-// A bin's box as one vector of eight floats, its low corner and its negated high corner: one min grows
-// both (-min(-a, -b) is max(a, b) exactly, ties and signed zeros included), so a record updates a bin
-// with one load, one min and one store per axis instead of two of each.
+// A bin's box. With AVX it is one vector of eight floats, the low corner and the negated high corner: one
+// min grows both (-min(-a, -b) is max(a, b) exactly, ties and signed zeros included), so that a record
+// grows a bin on each axis with one load, one min and one store instead of two of each. Without AVX the
+// corners stay apart: the wide vector emulated on 16-byte registers made that build 1.5x slower.
+#if defined(__AVX__)
 typedef float F8 __attribute__((vector_size(32)));
-inline F8 min8(F8 a, F8 b) { return a < b ? a : b; }
-inline F8 join8(F4 lo, F4 neg_hi) { return __builtin_shufflevector(lo, neg_hi, 0, 1, 2, 3, 4, 5, 6, 7); }
-inline F4 low4(F8 v) { return __builtin_shufflevector(v, v, 0, 1, 2, 3); }
-inline F4 high4(F8 v) { return __builtin_shufflevector(v, v, 4, 5, 6, 7); }
+struct BinBox {
+    F8 v;  // [lo, -hi]
+    static BinBox empty() { return {F8{kFInf, kFInf, kFInf, kFInf, kFInf, kFInf, kFInf, kFInf}}; }
+    static BinBox of(const PrimRef& r) { return {__builtin_shufflevector(r.lo, -r.hi, 0, 1, 2, 3, 4, 5, 6, 7)}; }
+    void grow(const BinBox& b) { v = v < b.v ? v : b.v; }
+    F4 lo() const { return __builtin_shufflevector(v, v, 0, 1, 2, 3); }
+    F4 hi() const { return -__builtin_shufflevector(v, v, 4, 5, 6, 7); }
+};
+#else
+struct BinBox {
+    F4 l, h;
+    static BinBox empty() { return {F4{kFInf, kFInf, kFInf, kFInf}, F4{-kFInf, -kFInf, -kFInf, -kFInf}}; }
+    static BinBox of(const PrimRef& r) { return {r.lo, r.hi}; }
+    void grow(const BinBox& b) { l = min4(l, b.l); h = max4(h, b.h); }
+    F4 lo() const { return l; }
+    F4 hi() const { return h; }
+};
+#endif
 
 struct Bins {  // per axis and bin: the box of the records in it and their count; only [0, nb) is cleared
-    F8 box[3][kBins];  // [lo, -hi]
+    BinBox box[3][kBins];
     uint32_t n[3][kBins];
     unsigned used[3];  // the non-empty bins of each axis, as bits
-    F4 lo(int a, int b) const { return low4(box[a][b]); }
-    F4 hi(int a, int b) const { return -high4(box[a][b]); }
     void clear(int nb) {
-        const F8 empty = {kFInf, kFInf, kFInf, kFInf, kFInf, kFInf, kFInf, kFInf};
         for (int a = 0; a < 3; ++a) {
             for (int b = 0; b < nb; ++b) {
-                box[a][b] = empty;
+                box[a][b] = BinBox::empty();
                 n[a][b] = 0;
             }
             used[a] = 0;
         }
     }
-    // rb: the record's [lo, -hi] (box8 in best_split)
-    void add(F8 rb, I4 k) {
+    void add(const BinBox& rb, I4 k) {  // rb: the record's own box (BinBox::of)
         for (int a = 0; a < 3; ++a) {
-            box[a][k[a]] = min8(box[a][k[a]], rb);
+            box[a][k[a]].grow(rb);
             n[a][k[a]]++;
             used[a] |= 1u << k[a];
         }
@@ -100,7 +112,7 @@ struct Bins {  // per axis and bin: the box of the records in it and their count
     void merge(const Bins& o, int nb) {
         for (int a = 0; a < 3; ++a) {
             for (int b = 0; b < nb; ++b) {
-                box[a][b] = min8(box[a][b], o.box[a][b]);
+                box[a][b].grow(o.box[a][b]);
                 n[a][b] += o.n[a][b];
             }
             used[a] |= o.used[a];
@@ -353,7 +365,6 @@ __attribute__((noinline)) Split Builder::best_split(uint32_t begin, uint32_t end
     out.scale = scale;
     out.top = I4{nb - 1, nb - 1, nb - 1, nb - 1};
     auto bin_of = [&](const PrimRef& r) { return out.bin_of(r); };
-    auto box8 = [](const PrimRef& r) { return join8(r.lo, -r.hi); };
     Bins bins, bins2;
     bins.clear(nb);
     uint32_t i0 = begin;
@@ -367,13 +378,13 @@ __attribute__((noinline)) Split Builder::best_split(uint32_t begin, uint32_t end
         // chains of updates of one bin (each waits for the last one's store).
         bins2.clear(nb);
         for (; i0 + 2 * stride - 1 < end; i0 += 2 * stride) {
-            bins.add(box8(refs_[i0]), bin_of(refs_[i0]));
-            bins2.add(box8(refs_[i0 + stride]), bin_of(refs_[i0 + stride]));
+            bins.add(BinBox::of(refs_[i0]), bin_of(refs_[i0]));
+            bins2.add(BinBox::of(refs_[i0 + stride]), bin_of(refs_[i0 + stride]));
         }
         bins.merge(bins2, nb);
         if (stride > 1) i0 = end;
     }
-    for (; i0 < end; ++i0) bins.add(box8(refs_[i0]), bin_of(refs_[i0]));
+    for (; i0 < end; ++i0) bins.add(BinBox::of(refs_[i0]), bin_of(refs_[i0]));
     // The sweep visits the non-empty bins alone (most nodes are small, and a small node fills few of its
     // bins): every split between two consecutive non-empty bins cuts the same records, and the first of
     // them (the one a sweep over all bins would keep) lies just after the left one.
@@ -389,7 +400,7 @@ __attribute__((noinline)) Split Builder::best_split(uint32_t begin, uint32_t end
         Box4 acc;
         uint32_t accn = 0;
         for (int q = m - 1; q > 0; --q) {
-            acc.grow(bins.lo(axis, idx[q]), bins.hi(axis, idx[q]));
+            acc.grow(bins.box[axis][idx[q]].lo(), bins.box[axis][idx[q]].hi());
             accn += bins.n[axis][idx[q]];
             right_area[q] = acc.area();
             right_n[q] = accn;
@@ -397,7 +408,7 @@ __attribute__((noinline)) Split Builder::best_split(uint32_t begin, uint32_t end
         Box4 left;
         uint32_t leftn = 0;
         for (int q = 1; q < m; ++q) {
-            left.grow(bins.lo(axis, idx[q - 1]), bins.hi(axis, idx[q - 1]));
+            left.grow(bins.box[axis][idx[q - 1]].lo(), bins.box[axis][idx[q - 1]].hi());
             leftn += bins.n[axis][idx[q - 1]];
             const double cost = left.area() * leftn + right_area[q] * right_n[q];
             if (cost < best_cost) { best_cost = cost; best_axis = axis; best_split = idx[q - 1] + 1; }
