@@ -365,6 +365,25 @@ __attribute__((noinline)) Split Builder::best_split(uint32_t begin, uint32_t end
     out.scale = scale;
     out.top = I4{nb - 1, nb - 1, nb - 1, nb - 1};
     auto bin_of = [&](const PrimRef& r) { return out.bin_of(r); };
+    if (count == 2) {
+        // The binned sweep's own result without the bins (over 40 % of the calls on the bench's knots): two
+        // records fill one bin on an axis or two, so an axis has no candidate split or one, and each costs
+        // the sum of the two records' areas (counts of 1, so fused or not the same sum), the same on every
+        // axis: the sweep keeps the first axis's.
+        const PrimRef &r0 = refs_[begin], &r1 = refs_[begin + 1];
+        const I4 k0 = bin_of(r0), k1 = bin_of(r1);
+        Box4 b0, b1;
+        b0.grow(r0.lo, r0.hi);
+        b1.grow(r1.lo, r1.hi);
+        for (int axis = 0; axis < 3; ++axis) {
+            if (!ok[axis] || k0[axis] == k1[axis]) continue;
+            const bool first_left = k0[axis] < k1[axis];
+            const double cost = (first_left ? b0 : b1).area() * 1u + (first_left ? b1 : b0).area() * 1u;
+            if (cost < out.cost) { out.cost = cost; out.axis = axis; out.split = std::min(k0[axis], k1[axis]) + 1; }
+            break;
+        }
+        return out;
+    }
     Bins bins, bins2;
     bins.clear(nb);
     uint32_t i0 = begin;
