@@ -375,10 +375,9 @@ __attribute__((noinline)) Split Builder::best_split(uint32_t begin, uint32_t end
         Box4 b0, b1;
         b0.grow(r0.lo, r0.hi);
         b1.grow(r1.lo, r1.hi);
+        const double cost = b0.area() + b1.area();
         for (int axis = 0; axis < 3; ++axis) {
             if (!ok[axis] || k0[axis] == k1[axis]) continue;
-            const bool first_left = k0[axis] < k1[axis];
-            const double cost = (first_left ? b0 : b1).area() * 1u + (first_left ? b1 : b0).area() * 1u;
             if (cost < out.cost) { out.cost = cost; out.axis = axis; out.split = std::min(k0[axis], k1[axis]) + 1; }
             break;
         }
